@@ -1,0 +1,158 @@
+"""Forward kinematics, Jacobians (finite differences, autodiff, closed form) and torques.
+
+Every function takes a chain (`PlanarChain` or `SpatialChain`) and joint values of
+shape (..., n), and broadcasts over the leading axes. The chain supplies two
+kernels, ``_frames`` and ``_jacobians``; everything here is built on them, so
+planar and spatial chains share one code path.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _validate as v
+from ._errors import JaxkinError
+
+METHODS = ("analytic", "autodiff", "fd")
+
+
+def _check_chain(chain):
+    if not hasattr(chain, "_frames") or not hasattr(chain, "joints"):
+        raise JaxkinError(
+            f"chain: expected a chain from jk.planar or jk.load, got {type(chain).__name__}"
+        )
+
+
+def fk(chain, q):
+    """Poses of all n+1 frames.
+
+    **Arguments:**
+
+    - `chain`: a chain from `jk.planar` or `jk.load`.
+    - `q`: (..., n) joint values (rad for R joints, m for P joints).
+
+    **Returns:** planar: (..., n+1, 3) poses [x, y, theta]; spatial: (..., n+1, 4, 4)
+    homogeneous transforms in the base frame. Frame i < n sits at joint i+1 and moves
+    with link i+1; frame n is the end effector.
+    """
+    _check_chain(chain)
+    q = v.joint_config(chain, q)
+    return chain._frames(q)
+
+
+def end_effector(chain, q):
+    """Pose of the end effector: planar (..., 3) [x, y, theta]; spatial (..., 4, 4)."""
+    _check_chain(chain)
+    q = v.joint_config(chain, q)
+    if hasattr(chain, "_end_effector"):
+        return chain._end_effector(q)
+    return chain._frames(q)[..., -1, :]
+
+
+def _default_eps(dtype) -> float:
+    # central differences: truncation ~ eps^2, rounding ~ machine_eps / eps
+    return float(np.finfo(dtype).eps ** (1.0 / 3.0))
+
+
+def _twist_rows(chain, frames, dframes, dframes_rot=None):
+    """Jacobian rows from a frame and its derivative along one direction.
+
+    `frames` (..., n+1, P) and `dframes` (..., n+1, P) for planar chains; spatial:
+    (..., n+1, 4, 4). Returns (..., n+1, task_dim).
+    """
+    if chain.planar:
+        return dframes
+    rot = frames[..., :3, :3]
+    drot = dframes[..., :3, :3]
+    w = drot @ jnp.swapaxes(rot, -1, -2)  # skew(omega) for an exact derivative
+    w = 0.5 * (w - jnp.swapaxes(w, -1, -2))
+    omega = jnp.stack([w[..., 2, 1], w[..., 0, 2], w[..., 1, 0]], -1)
+    return jnp.concatenate([dframes[..., :3, 3], omega], -1)
+
+
+def _wrap(angle):
+    return jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
+
+
+def _jacobians_fd(chain, q, eps):
+    n = chain.dof
+    eps = _default_eps(q.dtype) if eps is None else float(eps)
+    if not eps > 0:
+        raise JaxkinError(f"eps: expected a positive step, got {eps}")
+    step = eps * jnp.eye(n, dtype=q.dtype)
+    plus = chain._frames(q[..., None, :] + step)  # (..., n, n+1, ...)
+    minus = chain._frames(q[..., None, :] - step)
+    diff = plus - minus
+    if chain.planar:
+        diff = diff.at[..., 2].set(_wrap(diff[..., 2]))
+    mid = chain._frames(q)[..., None, :, :] if chain.planar else chain._frames(q)[..., None, :, :, :]
+    cols = _twist_rows(chain, mid, diff / (2.0 * eps))  # (..., n, n+1, task)
+    return jnp.moveaxis(cols, -3, -1)
+
+
+def _jacobians_autodiff(chain, q):
+    n = chain.dof
+    batch = q.shape[:-1]
+    flat = q.reshape((-1, n))
+    frames = chain._frames(flat)
+    dframes = jax.vmap(jax.jacfwd(chain._frames))(flat)  # (B, n+1, ..., n)
+    dframes = jnp.moveaxis(dframes, -1, 1)  # (B, n, n+1, ...)
+    cols = _twist_rows(chain, frames[:, None], dframes)
+    jac = jnp.moveaxis(cols, 1, -1)
+    return jac.reshape(batch + jac.shape[1:])
+
+
+def jacobians(chain, q, *, method="analytic", eps=None):
+    """Jacobians of all n+1 frames.
+
+    **Arguments:**
+
+    - `chain`, `q`: as for `fk`; `q` is (..., n).
+    - `method`: ``"analytic"`` (geometric, closed form), ``"autodiff"`` (JAX forward
+      mode) or ``"fd"`` (central differences ``(f(q+e) - f(q-e)) / 2e``).
+    - `eps`: the finite-difference step; default ``machine_eps ** (1/3)`` of q's dtype.
+
+    **Returns:** planar: (..., n+1, 3, n) with rows (vx, vy, omega); spatial:
+    (..., n+1, 6, n) with rows (v, omega) in the base frame, v being the velocity of the
+    frame's origin. For the rotation rows, fd and autodiff differentiate the frame angle
+    (planar) or the rotation matrix mapped to angular velocity, ``vee(dR R^T)``.
+    """
+    _check_chain(chain)
+    q = v.joint_config(chain, q)
+    if method == "analytic":
+        return chain._jacobians(q)
+    if method == "autodiff":
+        return _jacobians_autodiff(chain, q)
+    if method == "fd":
+        return _jacobians_fd(chain, q, eps)
+    raise JaxkinError(f"method: expected one of {METHODS}, got {method!r}")
+
+
+def jacobian(chain, q, *, frame=-1, method="analytic", eps=None):
+    """The Jacobian of one frame (default the end effector): (..., 3, n) or (..., 6, n)."""
+    _check_chain(chain)
+    i = v.frame_index(chain, frame)
+    return jacobians(chain, q, method=method, eps=eps)[..., i, :, :]
+
+
+def joint_torques(chain, q, wrench, *, frame=-1, method="analytic"):
+    """Joint torques that balance a wrench applied at a frame: tau = J^T w.
+
+    **Arguments:**
+
+    - `chain`, `q`: as for `fk`; `q` is (..., n).
+    - `wrench`: planar (..., 2) force (fx, fy) or (..., 3) (fx, fy, mz); spatial (..., 3)
+      force or (..., 6) (fx, fy, fz, mx, my, mz), in the base frame, N and N m.
+    - `frame`: where the wrench acts (default the end effector); `method` as in `jacobians`.
+
+    **Returns:** (..., n) joint torques (N m for R joints, N for P joints).
+    """
+    _check_chain(chain)
+    w = v.as_float(wrench, "wrench")
+    sizes = (2, 3) if chain.planar else (3, 6)
+    v.check_last_dim(w, "wrench", sizes, "(force, or force and moment)")
+    jac = jacobian(chain, q, frame=frame, method=method)
+    rows = jac[..., : w.shape[-1], :]
+    return jnp.einsum("...kn,...k->...n", rows, w.astype(rows.dtype))

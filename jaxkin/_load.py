@@ -1,0 +1,214 @@
+"""`jk.load`: a spatial serial chain from an MJCF or URDF description, read by MuJoCo."""
+
+from __future__ import annotations
+
+import os
+import xml.etree.ElementTree as ET
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import JaxkinError
+from ._spatial import SpatialChain
+
+
+def _is_xml_text(s: str) -> bool:
+    return s.lstrip().startswith("<")
+
+
+def _prepare_urdf(root: ET.Element) -> str:
+    """URDF text that MuJoCo compiles for kinematics.
+
+    Fixed links stay bodies of their own (``fusestatic="false"``) so that they can be
+    named as `ee` or `base`; mesh geometry is dropped, since kinematics needs none of it
+    and ``package://`` paths or mesh formats MuJoCo cannot read would stop the compile.
+    Inertias come from the ``<inertial>`` elements.
+    """
+    for link in root.iter("link"):
+        for tag in ("visual", "collision"):
+            for el in list(link.findall(tag)):
+                if el.find("geometry/mesh") is not None:
+                    link.remove(el)
+    for old in root.findall("mujoco"):
+        root.remove(old)
+    ext = ET.SubElement(root, "mujoco")
+    ET.SubElement(
+        ext, "compiler", fusestatic="false", discardvisual="true", strippath="false"
+    )
+    return ET.tostring(root, encoding="unicode")
+
+
+def compile_model(source: str):
+    """An `mujoco.MjModel` from a file path or XML text (MJCF or URDF)."""
+    import mujoco
+
+    if _is_xml_text(source):
+        text, directory = source, None
+    else:
+        if not os.path.isfile(source):
+            raise JaxkinError(f"path_or_xml: no such file {source!r} (nor XML text)")
+        with open(source, encoding="utf-8") as fh:
+            text = fh.read()
+        directory = os.path.dirname(os.path.abspath(source))
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise JaxkinError(f"path_or_xml: not well-formed XML ({exc})") from None
+    if root.tag == "robot":
+        text = _prepare_urdf(root)
+    elif root.tag != "mujoco":
+        raise JaxkinError(
+            f"path_or_xml: expected an MJCF (<mujoco>) or URDF (<robot>) root element, "
+            f"got <{root.tag}>"
+        )
+    try:
+        if directory is not None and root.tag == "mujoco":
+            return mujoco.MjModel.from_xml_path(os.path.abspath(source))
+        return mujoco.MjModel.from_xml_string(text)
+    except ValueError as exc:
+        raise JaxkinError(f"path_or_xml: MuJoCo could not compile the model: {exc}") from None
+
+
+def _names(model, objtype, count) -> list[str]:
+    import mujoco
+
+    return [mujoco.mj_id2name(model, objtype, i) or f"<unnamed {i}>" for i in range(count)]
+
+
+def _quat_to_mat(q) -> np.ndarray:
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _transform(rot, pos) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = rot
+    t[:3, 3] = pos
+    return t
+
+
+def _translate(pos) -> np.ndarray:
+    return _transform(np.eye(3), pos)
+
+
+def load(path_or_xml, *, ee, base=None) -> SpatialChain:
+    """A spatial serial chain from an MJCF or URDF description.
+
+    **Arguments:**
+
+    - `path_or_xml`: a file path, or the XML text itself (MJCF or URDF).
+    - `ee`: the name of the end-effector body or site (a body is looked up first).
+    - `base`: the name of the root body; default the world. Poses are given in this
+      body's frame.
+
+    **Returns:** a `SpatialChain` of the hinge and slide joints on the path from `base`
+    to `ee`, with limits from the file. Fixed joints (bodies without joints) fold into
+    the fixed transforms between frames.
+
+    **Raises:** `JaxkinError` for an unknown name (the message lists those that exist),
+    a `base` that is not an ancestor of `ee`, free or ball joints on the path, or a path
+    without joints.
+    """
+    import mujoco
+
+    if not isinstance(path_or_xml, str | os.PathLike):
+        raise JaxkinError(f"path_or_xml: expected a path or XML text, got {type(path_or_xml).__name__}")
+    source = os.fspath(path_or_xml)
+    if not _is_xml_text(source):
+        source = os.path.abspath(source)
+    model = compile_model(source)
+
+    bodies = _names(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody)
+    sites = _names(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite)
+    if not isinstance(ee, str):
+        raise JaxkinError(f"ee: expected a body or site name (str), got {type(ee).__name__}")
+    tip = np.eye(4)
+    if ee in bodies:
+        ee_body = bodies.index(ee)
+    elif ee in sites:
+        sid = sites.index(ee)
+        ee_body = int(model.site_bodyid[sid])
+        tip = _transform(_quat_to_mat(model.site_quat[sid]), model.site_pos[sid])
+    else:
+        raise JaxkinError(f"ee: no body or site named {ee!r}; bodies: {bodies}; sites: {sites}")
+    if base is None:
+        base_body, base_name = 0, bodies[0]
+    elif isinstance(base, str) and base in bodies:
+        base_body, base_name = bodies.index(base), base
+    else:
+        raise JaxkinError(f"base: no body named {base!r}; bodies: {bodies}")
+
+    path = []  # bodies from ee up to (excluding) base
+    b = ee_body
+    while b != base_body:
+        if b == 0:
+            raise JaxkinError(
+                f"base: body {base_name!r} is not an ancestor of ee {ee!r}, so the path between "
+                f"them branches; ancestors of {ee!r}: "
+                f"{[bodies[a] for a in _ancestors(model, ee_body)]}"
+            )
+        path.append(b)
+        b = int(model.body_parentid[b])
+    path.reverse()
+
+    kinds = {int(mujoco.mjtJoint.mjJNT_HINGE): "R", int(mujoco.mjtJoint.mjJNT_SLIDE): "P"}
+    a_list, axes, refs, limits, letters, jnames, fbodies = [], [], [], [], [], [], []
+    acc = np.eye(4)  # from the last frame (or the base) to the current point
+    for b in path:
+        acc = acc @ _transform(_quat_to_mat(model.body_quat[b]), model.body_pos[b])
+        for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
+            jtype = int(model.jnt_type[j])
+            jname = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"<joint {j}>"
+            if jtype not in kinds:
+                kind = "free" if jtype == int(mujoco.mjtJoint.mjJNT_FREE) else "ball"
+                raise JaxkinError(
+                    f"ee: the path from {base_name!r} to {ee!r} crosses the {kind} joint "
+                    f"{jname!r} of body {bodies[b]!r}; only hinge and slide joints form a "
+                    f"serial chain (choose a base below it)"
+                )
+            anchor = np.asarray(model.jnt_pos[j], dtype=np.float64)
+            a_list.append(acc @ _translate(anchor))
+            acc = _translate(-anchor)
+            axes.append(np.asarray(model.jnt_axis[j], dtype=np.float64))
+            refs.append(float(model.qpos0[model.jnt_qposadr[j]]))
+            if model.jnt_limited[j]:
+                limits.append(np.asarray(model.jnt_range[j], dtype=np.float64))
+            else:
+                limits.append(np.array([-np.inf, np.inf]))
+            letters.append(kinds[jtype])
+            jnames.append(jname)
+            fbodies.append(bodies[b])
+    if not letters:
+        raise JaxkinError(f"ee: no hinge or slide joint between {base_name!r} and {ee!r}")
+    a_list.append(acc @ tip)
+    a = np.stack(a_list)
+    axes = np.stack(axes)
+    axes = axes / np.linalg.norm(axes, axis=-1, keepdims=True)
+    dt = jnp.result_type(float)
+    return SpatialChain(
+        A_rot=jnp.asarray(a[:, :3, :3], dt),
+        A_pos=jnp.asarray(a[:, :3, 3], dt),
+        axes=jnp.asarray(axes, dt),
+        refs=jnp.asarray(np.array(refs), dt),
+        limits=jnp.asarray(np.stack(limits), dt),
+        joints="".join(letters),
+        joint_names=tuple(jnames),
+        frame_bodies=tuple(fbodies) + (bodies[ee_body],),
+        ee=ee,
+        base=base_name,
+        source=source,
+    )
+
+
+def _ancestors(model, b: int) -> list[int]:
+    out = [b]
+    while b != 0:
+        b = int(model.body_parentid[b])
+        out.append(b)
+    return out

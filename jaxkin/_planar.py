@@ -1,0 +1,213 @@
+"""Planar serial chains of revolute (R) and prismatic (P) joints.
+
+Frame i (i < n) sits at joint i+1 and turns with link i+1; frame n is the tip.
+An R joint turns its frame by ``q_i + offsets[i]``; a P joint slides its frame
+by ``q_i`` along the incoming x axis turned by ``offsets[i]``; then link i+1
+runs ``link_lengths[i]`` along the frame's x axis.
+
+The kernels need neither matrices nor a scan: the frame angles are a running
+sum, the positions a running sum of link vectors. Joints are unrolled in
+Python (n is static), which keeps every operation batch-major and elementwise,
+the layout XLA fuses best on CPU (see ``bench/bench_fk.py``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _validate as v
+from ._errors import JaxkinError
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanarChain:
+    """A planar serial chain (a pytree: `joints` is static, the rest are arrays).
+
+    Attributes (n joints):
+        link_lengths: (n,) meters.
+        offsets: (n,) radians, added to each joint's angle (R) or slide direction (P).
+        base: (3,) the root pose [x, y, theta].
+        limits: (n, 2) lower and upper joint bounds (rad or m); +-inf when unlimited.
+        link_masses, joint_masses: (n,) kg, used by the simulator only.
+        ee_mass: () kg at the tip, used by the simulator only.
+        joints: the joint types, a string of "R" and "P".
+    """
+
+    link_lengths: jax.Array
+    offsets: jax.Array
+    base: jax.Array
+    limits: jax.Array
+    link_masses: jax.Array
+    joint_masses: jax.Array
+    ee_mass: jax.Array
+    joints: str = dataclasses.field(metadata={"static": True}, default="")
+
+    planar = True
+    #: length of a pose error / Jacobian row block: (vx, vy, omega)
+    task_dim = 3
+
+    @property
+    def dof(self) -> int:
+        return len(self.joints)
+
+    @property
+    def revolute(self) -> np.ndarray:
+        """(n,) bool, True for R joints (static)."""
+        return np.array([j == "R" for j in self.joints])
+
+    def __repr__(self) -> str:
+        return f"PlanarChain(joints={self.joints!r}, link_lengths={np.asarray(self.link_lengths)})"
+
+    # -- kernels: q is (..., n), already checked ------------------------------------------
+
+    def _frames(self, q):
+        """(..., n+1, 3) poses [x, y, theta] of all frames."""
+        x, y, th = _planar_frames(self, q)
+        return jnp.stack([jnp.stack(x, -1), jnp.stack(y, -1), jnp.stack(th, -1)], -1)
+
+    def _jacobians(self, q):
+        """(..., n+1, 3, n) geometric Jacobians (rows vx, vy, omega) of all frames."""
+        x, y, th = _planar_frames(self, q)
+        n = self.dof
+        zero = jnp.zeros_like(x[0])
+        rows = []  # rows[i] is the (..., 3, n) Jacobian of frame i
+        for i in range(n + 1):
+            cols = []
+            for j in range(n):
+                if j > i:  # joint j is downstream of frame i
+                    cols.append((zero, zero, zero))
+                elif self.joints[j] == "R":
+                    # omega = 1 about z; v = z x (p_i - p_j)
+                    cols.append((-(y[i] - y[j]), x[i] - x[j], zero + 1.0))
+                else:
+                    cols.append((jnp.cos(th[j]), jnp.sin(th[j]), zero))
+            rows.append(jnp.stack([jnp.stack(c, -1) for c in zip(*cols, strict=True)], -2))
+        return jnp.stack(rows, -3)
+
+
+jax.tree_util.register_dataclass(
+    PlanarChain,
+    data_fields=[
+        "link_lengths",
+        "offsets",
+        "base",
+        "limits",
+        "link_masses",
+        "joint_masses",
+        "ee_mass",
+    ],
+    meta_fields=["joints"],
+)
+
+
+def _planar_frames(chain: PlanarChain, q):
+    """Lists of n+1 arrays (x, y, theta), each of shape (...,)."""
+    dt = jnp.result_type(q, chain.link_lengths)
+    base = chain.base.astype(dt)
+    lengths = chain.link_lengths.astype(dt)
+    offsets = chain.offsets.astype(dt)
+    q = q.astype(dt)
+    bx, by, bth = base[..., 0], base[..., 1], base[..., 2]
+    zero = jnp.zeros(jnp.broadcast_shapes(q.shape[:-1], lengths.shape[:-1], base.shape[:-1]), dt)
+    px, py, th = bx + zero, by + zero, bth + zero
+    xs, ys, ths = [], [], []
+    for i, kind in enumerate(chain.joints):
+        qi = q[..., i]
+        if kind == "R":
+            th = th + qi + offsets[..., i]
+            c, s = jnp.cos(th), jnp.sin(th)
+        else:
+            # the frame turns by the offset, then slides along its new x axis
+            th = th + offsets[..., i]
+            c, s = jnp.cos(th), jnp.sin(th)
+            px, py = px + qi * c, py + qi * s
+        xs.append(px)
+        ys.append(py)
+        ths.append(th)
+        px, py = px + lengths[..., i] * c, py + lengths[..., i] * s
+    xs.append(px)
+    ys.append(py)
+    ths.append(th)
+    return xs, ys, ths
+
+
+def planar(
+    link_lengths,
+    joints=None,
+    *,
+    offsets=None,
+    base=(0.0, 0.0, 0.0),
+    limits=None,
+    link_masses=None,
+    joint_masses=None,
+    ee_mass=0.0,
+) -> PlanarChain:
+    """A planar serial chain of R and P joints.
+
+    **Arguments:**
+
+    - `link_lengths`: (n,) link lengths in meters, finite and >= 0.
+    - `joints`: a string of "R" and "P", one letter per joint; default all "R".
+    - `offsets`: (n,) radians added to each joint's angle (R) or slide direction (P);
+      default zeros.
+    - `base`: (3,) the root pose [x, y, theta] (m, m, rad).
+    - `limits`: (n, 2) lower and upper bounds per joint (rad for R, m for P);
+      default unlimited (-inf, inf). Use +-inf for one-sided limits.
+    - `link_masses`: (n,) kg, uniform rods (simulator only); default 1 kg per meter of link.
+    - `joint_masses`: (n,) kg point masses at the joints (simulator only); default zeros.
+    - `ee_mass`: kg point mass at the tip (simulator only).
+
+    **Returns:** a `PlanarChain` with n joints and n+1 frames.
+    """
+    lengths = v.as_float(link_lengths, "link_lengths")
+    if lengths.ndim != 1 or lengths.shape[0] == 0:
+        raise JaxkinError(
+            f"link_lengths: expected a non-empty 1-D array (n,), got shape {tuple(lengths.shape)}"
+        )
+    n = lengths.shape[0]
+    v.check_finite(lengths, "link_lengths", nonnegative=True)
+    if joints is None:
+        joints = "R" * n
+    if not isinstance(joints, str):
+        raise JaxkinError(f"joints: expected a string of 'R' and 'P', got {v.describe(joints)}")
+    joints = joints.upper()
+    if len(joints) != n or set(joints) - {"R", "P"}:
+        raise JaxkinError(
+            f"joints: expected {n} letters, each 'R' or 'P' (one per link), got {joints!r}"
+        )
+    dt = lengths.dtype
+
+    def vec(x, name, default):
+        arr = jnp.full((n,), default, dt) if x is None else v.as_float(x, name).astype(dt)
+        if arr.shape != (n,):
+            raise JaxkinError(f"{name}: expected shape ({n},), got shape {tuple(arr.shape)}")
+        v.check_finite(arr, name, nonnegative=name.endswith("masses"))
+        return arr
+
+    offsets = vec(offsets, "offsets", 0.0)
+    # default: uniform rods of 1 kg per meter
+    link_masses = lengths * 1.0 if link_masses is None else vec(link_masses, "link_masses", 0.0)
+    joint_masses = vec(joint_masses, "joint_masses", 0.0)
+    base = v.as_float(base, "base").astype(dt)
+    if base.shape != (3,):
+        raise JaxkinError(f"base: expected a pose [x, y, theta] of shape (3,), got shape {tuple(base.shape)}")
+    v.check_finite(base, "base")
+    ee_mass = v.as_float(ee_mass, "ee_mass").astype(dt)
+    if ee_mass.shape != ():
+        raise JaxkinError(f"ee_mass: expected a scalar, got shape {tuple(ee_mass.shape)}")
+    v.check_finite(ee_mass, "ee_mass", nonnegative=True)
+    if limits is None:
+        lim = jnp.tile(jnp.array([-jnp.inf, jnp.inf], dt), (n, 1))
+    else:
+        lim = v.as_float(limits, "limits").astype(dt)
+        if lim.shape != (n, 2):
+            raise JaxkinError(f"limits: expected shape ({n}, 2) (lower, upper), got shape {tuple(lim.shape)}")
+        if not v.is_tracer(lim):
+            arr = np.asarray(lim)
+            if np.any(np.isnan(arr)) or np.any(arr[:, 0] > arr[:, 1]):
+                raise JaxkinError(f"limits: expected lower <= upper and no NaN, got {arr.tolist()}")
+    return PlanarChain(lengths, offsets, base, lim, link_masses, joint_masses, ee_mass, joints)

@@ -1,0 +1,92 @@
+"""Host-side checks shared by the public functions.
+
+Everything here runs before tracing. Values that are tracers (inside `jit`,
+`grad`, `vmap`) are checked for shape and dtype only; their values are checked
+by the traced code itself (non-finite inputs give `success=False`, never a
+silent wrong answer).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import JaxkinError
+
+
+def float_dtype():
+    """The default float dtype: float32, or float64 when `jax_enable_x64` is on."""
+    return jnp.result_type(float)
+
+
+def is_tracer(x) -> bool:
+    return isinstance(x, jax.core.Tracer)
+
+
+def describe(x) -> str:
+    shape = getattr(x, "shape", None)
+    dtype = getattr(x, "dtype", None)
+    if shape is not None:
+        return f"an array of shape {tuple(shape)} and dtype {dtype}"
+    return f"{type(x).__name__} {x!r}"[:120]
+
+
+def as_float(x, name: str):
+    """`x` as a JAX float array; lists, NumPy arrays and ints are accepted.
+
+    Floating inputs keep their (canonical) dtype; ints become the default float
+    dtype. Bool, complex, object and string inputs raise `JaxkinError`.
+    """
+    if isinstance(x, jax.Array):
+        arr = x
+    else:
+        try:
+            arr = np.asarray(x)
+        except (ValueError, TypeError) as exc:
+            raise JaxkinError(f"{name}: expected a numeric array, got {describe(x)} ({exc})") from None
+    kind = np.dtype(arr.dtype).kind
+    if kind == "f":
+        return jnp.asarray(arr)
+    if kind in "iu":
+        return jnp.asarray(arr, dtype=float_dtype())
+    raise JaxkinError(f"{name}: expected a real (float or integer) array, got {describe(arr)}")
+
+
+def check_last_dim(x, name: str, sizes: tuple[int, ...], what: str):
+    """Raise unless `x` has rank >= 1 and a last axis whose length is one of `sizes`."""
+    if x.ndim == 0 or x.shape[-1] not in sizes:
+        want = " or ".join(f"(..., {s})" for s in sizes)
+        raise JaxkinError(f"{name}: expected shape {want} {what}, got shape {tuple(x.shape)}")
+
+
+def check_finite(x, name: str, *, nonnegative: bool = False):
+    """Raise on NaN/inf (and negative values if asked) when `x` is concrete."""
+    if is_tracer(x):
+        return
+    arr = np.asarray(x)
+    if not np.all(np.isfinite(arr)):
+        raise JaxkinError(f"{name}: expected finite values, got {arr.tolist()}")
+    if nonnegative and np.any(arr < 0):
+        raise JaxkinError(f"{name}: expected values >= 0, got {arr.tolist()}")
+
+
+def joint_config(chain, q, name: str = "q"):
+    """Check and convert a joint configuration `q` of shape (..., n) for `chain`."""
+    q = as_float(q, name)
+    n = chain.dof
+    if q.ndim == 0 or q.shape[-1] != n:
+        raise JaxkinError(
+            f"{name}: expected shape (..., {n}) for a chain of {n} joints, got shape {tuple(q.shape)}"
+        )
+    return q
+
+
+def frame_index(chain, frame, name: str = "frame") -> int:
+    """A frame index in [0, n] (negative counts from the end effector)."""
+    if isinstance(frame, bool) or not isinstance(frame, int | np.integer):
+        raise JaxkinError(f"{name}: expected an int frame index, got {describe(frame)}")
+    n1 = chain.dof + 1
+    if not -n1 <= frame < n1:
+        raise JaxkinError(f"{name}: expected an index in [{-n1}, {n1 - 1}] ({n1} frames), got {frame}")
+    return int(frame) % n1
