@@ -4,6 +4,7 @@
 only when used.
 """
 
+from . import analytic as analytic
 from ._errors import JaxkinError as JaxkinError
 from ._kinematics import end_effector as end_effector
 from ._kinematics import fk as fk
@@ -21,6 +22,7 @@ __all__ = [
     "JaxkinError",
     "PlanarChain",
     "SpatialChain",
+    "analytic",
     "end_effector",
     "fk",
     "jacobian",
