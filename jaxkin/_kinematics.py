@@ -76,18 +76,37 @@ def _wrap(angle):
     return jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
 
 
+def _check_eps(eps):
+    """The finite-difference step as a Python float (None stays None)."""
+    if eps is None:
+        return None
+    if isinstance(eps, bool) or v.is_tracer(eps):
+        raise JaxkinError(f"eps: expected a positive finite number (static), got {v.describe(eps)}")
+    try:
+        value = float(eps)
+    except (TypeError, ValueError):
+        raise JaxkinError(
+            f"eps: expected a positive finite number, got {v.describe(eps)}"
+        ) from None
+    if not (np.isfinite(value) and value > 0):
+        raise JaxkinError(f"eps: expected a positive finite number, got {value}")
+    return value
+
+
 def _jacobians_fd(chain, q, eps):
     n = chain.dof
-    eps = _default_eps(q.dtype) if eps is None else float(eps)
-    if not eps > 0:
-        raise JaxkinError(f"eps: expected a positive step, got {eps}")
+    mid = chain._frames(q)
+    # Step in the dtype the frames are computed in (a float32 q on a float64 chain is
+    # computed in float64): a float32 step would add float32 rounding to every column.
+    q = q.astype(mid.dtype)
+    eps = _default_eps(q.dtype) if eps is None else eps
     step = eps * jnp.eye(n, dtype=q.dtype)
     plus = chain._frames(q[..., None, :] + step)  # (..., n, n+1, ...)
     minus = chain._frames(q[..., None, :] - step)
     diff = plus - minus
     if chain.planar:
         diff = diff.at[..., 2].set(_wrap(diff[..., 2]))
-    mid = chain._frames(q)[..., None, :, :] if chain.planar else chain._frames(q)[..., None, :, :, :]
+    mid = mid[..., None, :, :] if chain.planar else mid[..., None, :, :, :]
     cols = _twist_rows(chain, mid, diff / (2.0 * eps))  # (..., n, n+1, task)
     return jnp.moveaxis(cols, -3, -1)
 
@@ -121,6 +140,7 @@ def jacobians(chain, q, *, method="analytic", eps=None):
     """
     _check_chain(chain)
     q = v.joint_config(chain, q)
+    eps = _check_eps(eps)
     if method == "analytic":
         return chain._jacobians(q)
     if method == "autodiff":
@@ -153,6 +173,14 @@ def joint_torques(chain, q, wrench, *, frame=-1, method="analytic"):
     w = v.as_float(wrench, "wrench")
     sizes = (2, 3) if chain.planar else (3, 6)
     v.check_last_dim(w, "wrench", sizes, "(force, or force and moment)")
+    q = v.joint_config(chain, q)
+    try:
+        jnp.broadcast_shapes(q.shape[:-1], w.shape[:-1])
+    except ValueError:
+        raise JaxkinError(
+            f"wrench: expected leading (batch) axes that broadcast against q's "
+            f"{tuple(q.shape[:-1])}, got shape {tuple(w.shape)}"
+        ) from None
     jac = jacobian(chain, q, frame=frame, method=method)
     rows = jac[..., : w.shape[-1], :]
     return jnp.einsum("...kn,...k->...n", rows, w.astype(rows.dtype))

@@ -44,7 +44,9 @@ def as_float(x, name: str):
         try:
             arr = np.asarray(x)
         except (ValueError, TypeError) as exc:
-            raise JaxkinError(f"{name}: expected a numeric array, got {describe(x)} ({exc})") from None
+            raise JaxkinError(
+                f"{name}: expected a numeric array, got {describe(x)} ({exc})"
+            ) from None
     kind = np.dtype(arr.dtype).kind
     if kind == "f":
         return jnp.asarray(arr)
@@ -77,7 +79,8 @@ def joint_config(chain, q, name: str = "q"):
     n = chain.dof
     if q.ndim == 0 or q.shape[-1] != n:
         raise JaxkinError(
-            f"{name}: expected shape (..., {n}) for a chain of {n} joints, got shape {tuple(q.shape)}"
+            f"{name}: expected shape (..., {n}) for a chain of {n} joints, "
+            f"got shape {tuple(q.shape)}"
         )
     return q
 
@@ -88,5 +91,7 @@ def frame_index(chain, frame, name: str = "frame") -> int:
         raise JaxkinError(f"{name}: expected an int frame index, got {describe(frame)}")
     n1 = chain.dof + 1
     if not -n1 <= frame < n1:
-        raise JaxkinError(f"{name}: expected an index in [{-n1}, {n1 - 1}] ({n1} frames), got {frame}")
+        raise JaxkinError(
+            f"{name}: expected an index in [{-n1}, {n1 - 1}] ({n1} frames), got {frame}"
+        )
     return int(frame) % n1
