@@ -1,1 +1,407 @@
-"""Closed-form inverse kinematics for the course's planar arms (2R, 3R, PR, RPR)."""
+"""Closed-form inverse kinematics for the course's planar arms (2R, 3R, PR, RPR).
+
+Every solver returns all branches of its closed form, ``sols`` of shape
+(..., branches, n), and ``valid`` of shape (..., branches): True where that branch
+reaches the target (to within ``tol`` meters) and lies within the joint range.
+Revolute angles are wrapped to (-pi, pi].
+
+An unreachable target never gives NaN: the square roots are clipped, so each
+branch is the closest reach (the arm stretched or folded towards the target) with
+``valid=False``. A branch that reaches the target but lies outside the joint range
+(the slide of a prismatic joint) is returned as computed, with ``valid=False``. A
+non-finite target or length (possible only inside `jit`, where values cannot be
+checked on the host) gives finite zeros-based output with ``valid=False``.
+
+The default ``tol`` is ``100 * machine_eps * (arm size + target distance)``, in the
+dtype of the inputs: validity means "reached up to rounding". Near full reach the
+elbow angle is ill-conditioned (an error of ``eps`` in the distance moves it by about
+``sqrt(eps)``), but the tip position is not, which is what ``valid`` measures.
+
+The arms, matching chains and branch order:
+
+- `two_link`: `jk.planar([l1, l2])`. Branch 0 has theta2 in [0, pi], branch 1 in
+  [-pi, 0] (-pi wraps to pi).
+- `three_link`: `jk.planar([l1, l2, l3])`, the wrist point solved by `two_link`,
+  same branch order.
+- `pr`: `pr_chain(l1, d_range)`. Branch 0 has cos(theta) >= 0 (the link points up,
+  the smaller slide d), branch 1 cos(theta) <= 0.
+- `rpr`: `rpr_chain(l3, d_min)`. Branch 0 has d2 >= 0 (theta1 points at the wrist),
+  branch 1 d2 <= 0 (theta1 turned by pi).
+
+Branches coincide at the workspace boundary: 2R/3R at full reach or fully folded,
+PR at |x| = l1, RPR when the wrist is at the origin.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import _validate as v
+from ._errors import JaxkinError
+from ._planar import PlanarChain, planar
+
+__all__ = ["pr", "pr_chain", "rpr", "rpr_chain", "three_link", "two_link"]
+
+_TOL_EPS = 100.0
+
+
+# -- numerics with finite values and gradients at the singular points ----------------------
+
+
+def _safe_sqrt(u):
+    """sqrt of u >= 0 whose gradient is 0 (not inf) at u = 0."""
+    pos = u > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, u, 1.0)), 0.0)
+
+
+def _safe_atan2(y, x):
+    """atan2 that is 0, with gradient 0, at y = x = 0."""
+    zero = (x == 0) & (y == 0)
+    return jnp.arctan2(jnp.where(zero, 0.0, y), jnp.where(zero, 1.0, x))
+
+
+def _safe_norm(x, y):
+    return _safe_sqrt(x * x + y * y)
+
+
+def _wrap(angle):
+    """Angle wrapped to (-pi, pi]."""
+    w = jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
+    # atan2 may return -pi exactly (from -0.0); the documented range excludes it
+    return jnp.where(w <= -np.pi, w + 2 * np.pi, w)
+
+
+# -- host-side input handling --------------------------------------------------------------
+
+
+def _scalar_like(x, name: str):
+    """A float array; Python scalars stay weakly typed so they adopt the target's dtype."""
+    if isinstance(x, bool):
+        raise JaxkinError(f"{name}: expected a real number or array, got {v.describe(x)}")
+    if isinstance(x, int | float):
+        return jnp.asarray(float(x))
+    return v.as_float(x, name)
+
+
+def _target(target, name: str, size: int, what: str):
+    t = v.as_float(target, name)
+    v.check_last_dim(t, name, (size,), what)
+    return t
+
+
+def _length(x, name: str):
+    arr = _scalar_like(x, name)
+    v.check_finite(arr, name, nonnegative=True)
+    return arr
+
+
+def _broadcast(target, named: dict):
+    """Common dtype and batch shape of a (..., k) target and batch-shaped parameters."""
+    arrays = [target, *named.values()]
+    dt = jnp.result_type(*arrays)
+    if not jnp.issubdtype(dt, jnp.floating):
+        dt = v.float_dtype()
+    try:
+        batch = jnp.broadcast_shapes(target.shape[:-1], *(a.shape for a in named.values()))
+    except ValueError:
+        shapes = ", ".join(f"{k} {tuple(a.shape)}" for k, a in named.items())
+        raise JaxkinError(
+            f"{', '.join(named)}: expected shapes that broadcast with the target's batch shape "
+            f"{tuple(target.shape[:-1])}, got {shapes}"
+        ) from None
+    return dt, batch
+
+
+def _sanitize(arrays):
+    """(arrays with non-finite entries replaced by 0, (batch...) mask of all-finite)."""
+    ok = jnp.array(True)
+    for a in arrays:
+        ok = ok & jnp.isfinite(a)
+    return [jnp.where(ok, a, 0.0) for a in arrays], ok
+
+
+def _tol(tol, dt, scale):
+    """The reach tolerance: `tol` (checked by `_check_tol`) or the default for `scale`."""
+    if tol is None:
+        return _TOL_EPS * float(jnp.finfo(dt).eps) * scale
+    return float(tol)
+
+
+def _check_tol(tol):
+    if tol is not None:
+        try:
+            t = float(tol)
+        except (TypeError, ValueError):
+            raise JaxkinError(
+                f"tol: expected a number >= 0 (meters), got {v.describe(tol)}"
+            ) from None
+        if not t >= 0 or not np.isfinite(t):
+            raise JaxkinError(f"tol: expected a finite number >= 0 (meters), got {tol!r}")
+
+
+# -- kernels on batch-shaped arrays of one dtype ---------------------------------------------
+
+
+def _two_link(x, y, l1, l2, tol, extra_scale=0.0):
+    """theta1, theta2 (..., 2) and reach (..., 2) for the wrist/tip point (x, y)."""
+    r = _safe_norm(x, y)
+    lsum = l1 + l2
+    ldiff = jnp.abs(l1 - l2)
+    # tan^2(theta2 / 2) = ((l1+l2)^2 - r^2) / (r^2 - (l1-l2)^2). Factored, the differences
+    # lose no digits near the boundary, and clipping them gives the stretched (theta2 = 0)
+    # or folded (theta2 = pi) closest reach when the target is out of the annulus.
+    num = _safe_sqrt(jnp.maximum(lsum - r, 0.0) * (lsum + r))
+    den = _safe_sqrt(jnp.maximum(r - ldiff, 0.0) * (r + ldiff))
+    t2 = 2.0 * _safe_atan2(num, den)
+    theta2 = jnp.stack([t2, -t2], -1)
+    l1b, l2b = l1[..., None], l2[..., None]
+    s2, c2 = jnp.sin(theta2), jnp.cos(theta2)
+    theta1 = _safe_atan2(y, x)[..., None] - _safe_atan2(l2b * s2, l1b + l2b * c2)
+    theta1 = _wrap(theta1)
+    theta2 = _wrap(theta2)
+    # reach is decided by the residual of the returned configuration itself
+    fx = l1b * jnp.cos(theta1) + l2b * jnp.cos(theta1 + theta2)
+    fy = l1b * jnp.sin(theta1) + l2b * jnp.sin(theta1 + theta2)
+    err = _safe_norm(fx - x[..., None], fy - y[..., None])
+    tol = _tol(tol, x.dtype, lsum + r + extra_scale)
+    reach = err <= jnp.asarray(tol, x.dtype)[..., None]
+    return theta1, theta2, reach
+
+
+# -- public solvers -----------------------------------------------------------------------
+
+
+def two_link(target_xy, l1, l2, *, tol=None):
+    """All closed-form solutions of a planar 2R arm (`jk.planar([l1, l2])`) for a point.
+
+    **Arguments:**
+
+    - `target_xy`: (..., 2) tip position [x, y] in meters.
+    - `l1`, `l2`: link lengths in meters, >= 0; scalars or arrays broadcasting with the
+      target's batch shape (...).
+    - `tol`: reach tolerance in meters; default ``100 eps (l1 + l2 + |target|)``.
+
+    **Returns:** `(sols, valid)`: `sols` (..., 2, 2) with rows [theta1, theta2] in
+    radians, wrapped to (-pi, pi]; branch 0 has theta2 in [0, pi] (the elbow lies
+    clockwise of the line from the base to the target), branch 1 has theta2 in
+    [-pi, 0]. `valid` (..., 2) bool: the branch reaches the target. At full reach
+    (or fully folded) both branches coincide. Out of reach, both are the closest
+    reach (stretched or folded towards the target) with `valid=False`.
+    """
+    _check_tol(tol)
+    t = _target(target_xy, "target_xy", 2, "(a tip position [x, y])")
+    a1, a2 = _length(l1, "l1"), _length(l2, "l2")
+    dt, batch = _broadcast(t, {"l1": a1, "l2": a2})
+    t = t.astype(dt)
+    args = [jnp.broadcast_to(a.astype(dt), batch) for a in (t[..., 0], t[..., 1], a1, a2)]
+    (x, y, a1, a2), ok = _sanitize(args)
+    th1, th2, reach = _two_link(x, y, a1, a2, tol)
+    return jnp.stack([th1, th2], -1), reach & ok[..., None]
+
+
+def three_link(target_pose, l1, l2, l3, *, tol=None):
+    """All closed-form solutions of a planar 3R arm (`jk.planar([l1, l2, l3])`) for a pose.
+
+    The wrist point ``(x, y) - l3 (cos phi, sin phi)`` is solved by `two_link`, then
+    ``theta3 = phi - theta1 - theta2``.
+
+    **Arguments:**
+
+    - `target_pose`: (..., 3) tip pose [x, y, phi] (m, m, rad); phi is the angle of the
+      last link, any real value.
+    - `l1`, `l2`, `l3`: link lengths in meters, >= 0; scalars or arrays broadcasting
+      with the target's batch shape (...).
+    - `tol`: reach tolerance in meters; default ``100 eps (l1 + l2 + l3 + |wrist|)``.
+
+    **Returns:** `(sols, valid)`: `sols` (..., 2, 3) with rows [theta1, theta2, theta3]
+    in radians, wrapped to (-pi, pi]; branch 0 has theta2 in [0, pi], branch 1 in
+    [-pi, 0], as for `two_link`. `valid` (..., 2) bool: the branch reaches the pose.
+    An unreachable wrist gives the closest wrist reach with the requested tip angle,
+    `valid=False`.
+    """
+    _check_tol(tol)
+    t = _target(target_pose, "target_pose", 3, "(a tip pose [x, y, phi])")
+    a1, a2, a3 = _length(l1, "l1"), _length(l2, "l2"), _length(l3, "l3")
+    dt, batch = _broadcast(t, {"l1": a1, "l2": a2, "l3": a3})
+    t = t.astype(dt)
+    parts = (t[..., 0], t[..., 1], t[..., 2], a1, a2, a3)
+    args = [jnp.broadcast_to(a.astype(dt), batch) for a in parts]
+    (x, y, phi, a1, a2, a3), ok = _sanitize(args)
+    wx, wy = x - a3 * jnp.cos(phi), y - a3 * jnp.sin(phi)
+    th1, th2, reach = _two_link(wx, wy, a1, a2, tol, extra_scale=a3)
+    th3 = _wrap(phi[..., None] - th1 - th2)
+    return jnp.stack([th1, th2, th3], -1), reach & ok[..., None]
+
+
+def _d_range(d_range):
+    arr = v.as_float(d_range, "d_range")
+    v.check_last_dim(arr, "d_range", (2,), "(lower, upper) slide limits in meters")
+    if not v.is_tracer(arr):
+        a = np.asarray(arr)
+        if np.any(np.isnan(a)) or np.any(a[..., 0] > a[..., 1]):
+            raise JaxkinError(f"d_range: expected lower <= upper and no NaN, got {a.tolist()}")
+    return arr[..., 0], arr[..., 1]
+
+
+def pr(target_xy, l1, d_range=(0.0, 1.0), *, tol=None):
+    """All closed-form solutions of the PR arm (`pr_chain(l1, d_range)`) for a point.
+
+    The arm: a prismatic joint d along world y, then a revolute joint theta carrying a
+    link l1 that points along +y at theta = 0, so ``x = -l1 sin(theta)`` and
+    ``y = d + l1 cos(theta)``.
+
+    **Arguments:**
+
+    - `target_xy`: (..., 2) tip position [x, y] in meters.
+    - `l1`: link length in meters, >= 0; a scalar or an array broadcasting with the
+      target's batch shape (...).
+    - `d_range`: (lower, upper) slide limits in meters, lower <= upper (+-inf allowed);
+      shape (2,) or (..., 2) broadcasting with the batch.
+    - `tol`: tolerance in meters for the reach and the slide limits; default
+      ``100 eps (l1 + |target|)``.
+
+    **Returns:** `(sols, valid)`: `sols` (..., 2, 2) with rows [d, theta] (m, rad, theta
+    wrapped to (-pi, pi]); branch 0 has cos(theta) >= 0 (link up, d = y - sqrt(l1^2 -
+    x^2)), branch 1 cos(theta) <= 0 (link down, d = y + sqrt(l1^2 - x^2)). `valid`
+    (..., 2) bool: the branch reaches the target and d is within `d_range`. At
+    |x| = l1 the branches coincide; for |x| > l1 both are the closest reach (theta =
+    -+pi/2, d = y) with `valid=False`. A branch with d out of range is returned as
+    computed, with `valid=False`.
+    """
+    _check_tol(tol)
+    t = _target(target_xy, "target_xy", 2, "(a tip position [x, y])")
+    a1 = _length(l1, "l1")
+    lo, hi = _d_range(d_range)
+    dt, batch = _broadcast(t, {"l1": a1, "d_range": lo})
+    t = t.astype(dt)
+    args = [jnp.broadcast_to(a.astype(dt), batch) for a in (t[..., 0], t[..., 1], a1)]
+    (x, y, a1), ok = _sanitize(args)
+    lo = jnp.broadcast_to(lo.astype(dt), batch)
+    hi = jnp.broadcast_to(hi.astype(dt), batch)
+    ok = ok & ~jnp.isnan(lo) & ~jnp.isnan(hi)
+    ax = jnp.abs(x)
+    # l1 cos(theta), clipped to 0 beyond |x| = l1 (the link horizontal, closest reach)
+    lc = _safe_sqrt(jnp.maximum(a1 - ax, 0.0) * (a1 + ax))
+    lcb = jnp.stack([lc, -lc], -1)
+    xb = jnp.broadcast_to(-x[..., None], lcb.shape)
+    theta = _wrap(_safe_atan2(xb, lcb))
+    d = y[..., None] - lcb
+    a1b = a1[..., None]
+    err = _safe_norm(-a1b * jnp.sin(theta) - x[..., None], d + a1b * jnp.cos(theta) - y[..., None])
+    tol = jnp.asarray(_tol(tol, dt, a1 + _safe_norm(x, y)), dt)[..., None]
+    valid = (err <= tol) & (d >= lo[..., None] - tol) & (d <= hi[..., None] + tol)
+    return jnp.stack([d, theta], -1), valid & ok[..., None]
+
+
+def rpr(target_pose, l3, d_min=0.0, *, tol=None):
+    """All closed-form solutions of the RPR arm (`rpr_chain(l3, d_min)`) for a pose.
+
+    The arm: a revolute joint theta1 at the origin, a prismatic joint d2 along that
+    link to the second revolute joint, then theta3 with a link l3 to the tip. The tip
+    angle is theta1 + theta3, the wrist ``(x, y) - l3 (cos theta_e, sin theta_e)`` lies
+    at ``d2 (cos theta1, sin theta1)``.
+
+    **Arguments:**
+
+    - `target_pose`: (..., 3) tip pose [x, y, theta_e] (m, m, rad).
+    - `l3`: last link length in meters, >= 0; a scalar or an array broadcasting with
+      the target's batch shape (...).
+    - `d_min`: the slide's lower limit d2 >= d_min in meters (no upper limit); a scalar
+      or an array broadcasting with the batch.
+    - `tol`: tolerance in meters for the slide limit; default ``100 eps (l3 + |target|)``.
+
+    **Returns:** `(sols, valid)`: `sols` (..., 2, 3) with rows [theta1, d2, theta3]
+    (rad, m, rad, angles wrapped to (-pi, pi]); branch 0 has d2 = |wrist| >= 0, branch 1
+    d2 = -|wrist| with theta1 turned by pi. `valid` (..., 2) bool: d2 >= d_min. Every
+    pose is reachable by one of the branches when d_min <= 0; a branch with d2 < d_min
+    is returned as computed, with `valid=False`. With the wrist at the origin the
+    branches coincide (theta1 = 0 and pi).
+    """
+    _check_tol(tol)
+    t = _target(target_pose, "target_pose", 3, "(a tip pose [x, y, theta_e])")
+    a3 = _length(l3, "l3")
+    dm = _scalar_like(d_min, "d_min")
+    if not v.is_tracer(dm):
+        arr = np.asarray(dm)
+        if np.any(np.isnan(arr)) or np.any(arr == np.inf):
+            raise JaxkinError(f"d_min: expected a lower slide limit < inf, got {arr.tolist()}")
+    dt, batch = _broadcast(t, {"l3": a3, "d_min": dm})
+    t = t.astype(dt)
+    args = [jnp.broadcast_to(a.astype(dt), batch) for a in (t[..., 0], t[..., 1], t[..., 2], a3)]
+    (x, y, th_e, a3), ok = _sanitize(args)
+    dm = jnp.broadcast_to(dm.astype(dt), batch)
+    ok = ok & ~jnp.isnan(dm)
+    wx, wy = x - a3 * jnp.cos(th_e), y - a3 * jnp.sin(th_e)
+    rho = _safe_norm(wx, wy)
+    th1_0 = _safe_atan2(wy, wx)
+    th1 = jnp.stack([th1_0, _wrap(th1_0 + np.pi)], -1)
+    d2 = jnp.stack([rho, -rho], -1)
+    th3 = _wrap(th_e[..., None] - th1)
+    tol = jnp.asarray(_tol(tol, dt, a3 + _safe_norm(x, y)), dt)[..., None]
+    valid = d2 >= dm[..., None] - tol
+    return jnp.stack([th1, d2, th3], -1), valid & ok[..., None]
+
+
+# -- the matching chains ------------------------------------------------------------------
+
+
+def _scalar_length(x, name: str):
+    arr = v.as_float(x, name)
+    if arr.shape != ():
+        raise JaxkinError(f"{name}: expected a scalar link length, got shape {tuple(arr.shape)}")
+    v.check_finite(arr, name, nonnegative=True)
+    return arr
+
+
+def pr_chain(l1, d_range=(0.0, 1.0)) -> PlanarChain:
+    """The PR arm solved by `pr`, as a `jk.planar` chain.
+
+    **Arguments:**
+
+    - `l1`: link length in meters (a scalar >= 0).
+    - `d_range`: (lower, upper) limits of the slide d in meters, shape (2,).
+
+    **Returns:** a `PlanarChain` with joints "PR", q = [d, theta]: the base turned by
+    pi/2 so the slide runs along world y and the link points along +y at theta = 0; the
+    tip pose is [-l1 sin(theta), d + l1 cos(theta), pi/2 + theta]. Limits: d in
+    `d_range`, theta unlimited.
+    """
+    a1 = _scalar_length(l1, "l1")
+    lo, hi = _d_range(d_range)
+    if lo.shape != ():
+        raise JaxkinError(f"d_range: expected shape (2,), got shape {tuple(lo.shape) + (2,)}")
+    dt = a1.dtype
+    inf = jnp.asarray(jnp.inf, dt)
+    limits = jnp.stack([jnp.stack([lo.astype(dt), hi.astype(dt)]), jnp.stack([-inf, inf])])
+    return planar(
+        jnp.stack([jnp.zeros_like(a1), a1]), "PR", base=(0.0, 0.0, np.pi / 2), limits=limits
+    )
+
+
+def rpr_chain(l3, d_min=0.0) -> PlanarChain:
+    """The RPR arm solved by `rpr`, as a `jk.planar` chain.
+
+    **Arguments:**
+
+    - `l3`: last link length in meters (a scalar >= 0).
+    - `d_min`: lower limit of the slide d2 in meters (a scalar; no upper limit).
+
+    **Returns:** a `PlanarChain` with joints "RPR", q = [theta1, d2, theta3] and link
+    lengths [0, 0, l3]: the tip pose is [d2 cos(theta1) + l3 cos(theta1 + theta3),
+    d2 sin(theta1) + l3 sin(theta1 + theta3), theta1 + theta3]. Limits: d2 in
+    [d_min, inf), the revolute joints unlimited.
+    """
+    a3 = _scalar_length(l3, "l3")
+    dt = a3.dtype
+    dm = v.as_float(d_min, "d_min")
+    if dm.shape != ():
+        raise JaxkinError(f"d_min: expected a scalar, got shape {tuple(dm.shape)}")
+    if not v.is_tracer(dm) and not (np.asarray(dm) < np.inf):
+        raise JaxkinError(f"d_min: expected a lower slide limit < inf, got {float(dm)}")
+    inf = jnp.asarray(jnp.inf, dt)
+    limits = jnp.stack(
+        [jnp.stack([-inf, inf]), jnp.stack([dm.astype(dt), inf]), jnp.stack([-inf, inf])]
+    )
+    zero = jnp.zeros_like(a3)
+    return planar(jnp.stack([zero, zero, a3]), "RPR", limits=limits)
