@@ -1,8 +1,94 @@
-"""The `jaxkin` command line."""
+"""The `jaxkin` command line: ``jaxkin demo [--out DIR] [--quick]``.
 
+Each subcommand is a function ``_cmd_<name>(args) -> int``; `main` parses, turns
+on JAX's on-disk compilation cache (for the command line only: `import jaxkin`
+never touches global JAX settings) and reports bad input in one line, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
 import sys
+
+from ._errors import JaxkinError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr (and exit status 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def _cache_dir() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.environ.get("JAXKIN_CACHE_DIR") or os.path.join(base, "jaxkin", "jax")
+
+
+def _enable_compilation_cache() -> None:
+    """Keep compiled programs on disk so that a second run skips most compile time."""
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", _cache_dir())
+    # the demo's programs compile in well under the default 1 s threshold
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.05)
+
+
+def _cmd_demo(args) -> int:
+    from . import _demo
+
+    if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise JaxkinError(f"--out: expected a folder, got the file {args.out!r}")
+    sections = _demo.run(out=args.out, quick=args.quick)
+    return 0 if all(s.ok for s in sections) else 1
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="jaxkin",
+        description="jaxkin: differentiable robot kinematics in JAX.",
+        epilog="Run 'jaxkin COMMAND --help' for the options of a command.",
+    )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"jaxkin {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    demo = sub.add_parser(
+        "demo",
+        help="run the course checks (fk, Jacobians, velocities, torques)",
+        description=(
+            "Run the course checks and print them: Jacobian rotation rows, the three Jacobian "
+            "methods, J(q) qdot against a numerical derivative, and joint torques J^T F "
+            "against lever arms. Exit status 0 when every check passes, 1 otherwise."
+        ),
+    )
+    demo.add_argument(
+        "--out", metavar="DIR", help="also write DIR/summary.md (a markdown table of the numbers)"
+    )
+    demo.add_argument("--quick", action="store_true", help="skip or shorten the slow parts")
+    demo.set_defaults(func=_cmd_demo)
+    return parser
 
 
 def main(argv=None) -> int:
-    print("jaxkin: the command line is not written yet", file=sys.stderr)
-    return 2
+    """Run the command line with `argv` (default ``sys.argv[1:]``); returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        _enable_compilation_cache()
+        return args.func(args)
+    except BrokenPipeError:
+        # the reader went away (`jaxkin demo | head`): stop quietly, as Unix tools do
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+    except (JaxkinError, OSError) as exc:
+        if isinstance(exc, OSError) and exc.strerror and exc.filename:
+            msg = f"{exc.strerror}: {exc.filename}"
+        else:
+            msg = " ".join(str(exc).split())
+        print(f"jaxkin {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("jaxkin: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,7 @@
+"""`python -m jaxkin`: the same as the `jaxkin` command."""
+
+import sys
+
+from ._cli import main
+
+sys.exit(main())

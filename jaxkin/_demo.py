@@ -1,0 +1,337 @@
+"""`jaxkin demo`: the course checks, printed and written to a markdown summary.
+
+Each section is one function ``section(ctx) -> Section``: it computes its numbers,
+compares them with an independent reference, and returns both the formatted table
+and the raw numbers (``Section.values``), so the command line, the summary file and
+the tests read the same figures. Later sections (IK, trajectories, simulation, plots)
+are added to `SECTIONS`; ``ctx.quick`` lets the long ones shrink, ``ctx.out`` is
+where they may write files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from collections.abc import Callable
+from typing import Any, TextIO
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _kinematics as kin
+from ._planar import planar
+
+# One compiled function per public call: the demo then compiles a handful of
+# programs (cached on disk by the CLI) instead of dispatching hundreds of small ops.
+_jacobians = jax.jit(kin.jacobians, static_argnames=("method",))
+_end_effector = jax.jit(kin.end_effector)
+_jacobian = jax.jit(kin.jacobian)
+_joint_torques = jax.jit(kin.joint_torques)
+
+
+@dataclasses.dataclass
+class Context:
+    """Options shared by every section: `quick` (shrink the slow parts), `out` (a folder)."""
+
+    quick: bool = False
+    out: str | None = None
+
+
+@dataclasses.dataclass
+class Section:
+    """One demo section: a table of formatted cells, a verdict, and the raw numbers."""
+
+    title: str
+    intro: str
+    headers: tuple[str, ...]
+    rows: list[tuple[str, ...]]
+    check: str  # what was compared, and against what tolerance
+    ok: bool
+    values: dict[str, Any]
+
+
+def _dtype():
+    return jnp.result_type(float)
+
+
+def _eps() -> float:
+    return float(np.finfo(_dtype()).eps)
+
+
+def _num(x) -> str:
+    """A number as printed in both the console and the summary (6 significant digits)."""
+    x = float(x) + 0.0  # no "-0"
+    return f"{x:.6g}"
+
+
+def _sci(x) -> str:
+    return f"{float(x):.2e}"
+
+
+def _vec(xs) -> str:
+    return "[" + ", ".join(_num(x) for x in xs) + "]"
+
+
+# -- sections ---------------------------------------------------------------------------
+
+
+def rrr_rotation_rows(ctx: Context) -> Section:
+    """The omega rows of the RRR arm's Jacobians at q = 0 (unit links)."""
+    arm = planar([1.0, 1.0, 1.0])
+    q = jnp.zeros(3, _dtype())
+    jac = np.asarray(_jacobians(arm, q))  # (4, 3, 3): frame, (vx, vy, omega), joint
+    x = np.asarray(kin.fk(arm, q))[:, 0]
+    omega = jac[:, 2, :]
+    # frame i is turned by joints 1..i+1 (the tip, frame 3, by all three)
+    expected = np.tril(np.ones((4, 3)))
+    names = ["frame 0 (joint 1)", "frame 1 (joint 2)", "frame 2 (joint 3)", "frame 3 (tip)"]
+    rows = [
+        (names[i], _num(x[i]), *(_num(w) for w in omega[i]), _vec(expected[i])) for i in range(4)
+    ]
+    ok = bool(np.array_equal(omega, expected))
+    return Section(
+        title="Rotation rows of the Jacobians: RRR arm, unit links, q = 0",
+        intro=(
+            "Row omega of J_i holds d(theta_i)/dq: how fast frame i turns per unit speed of "
+            "each joint. Frame i sits at joint i+1 and turns with link i+1, so joints 1..i+1 "
+            "turn it and the joints beyond it do not."
+        ),
+        headers=("frame", "x (m)", "dq1", "dq2", "dq3", "expected"),
+        rows=rows,
+        check="omega rows equal [1, 0, 0], [1, 1, 0], [1, 1, 1], [1, 1, 1] exactly",
+        ok=ok,
+        values={"omega_rows": omega, "expected": expected, "frame_x": x},
+    )
+
+
+def jacobian_methods(ctx: Context) -> Section:
+    """Finite differences, autodiff and the closed form give the same Jacobians."""
+    arm = planar([1.0, 1.0, 1.0])
+    q = np.random.default_rng(0).uniform(-np.pi, np.pi, 3)
+    q = jnp.asarray(q, _dtype())
+    jacs = {m: np.asarray(_jacobians(arm, q, method=m)) for m in ("analytic", "autodiff", "fd")}
+    scale = 3.0  # the arm's reach: Jacobian entries are at most this large
+    eps = _eps()
+    # exact methods differ by rounding only; central differences by ~eps^(2/3) (step eps^(1/3))
+    tol_exact = 100 * eps * scale
+    tol_fd = 10 * eps ** (2 / 3) * scale
+    pairs = [
+        ("analytic", "autodiff", tol_exact),
+        ("analytic", "fd", tol_fd),
+        ("autodiff", "fd", tol_fd),
+    ]
+    rows, diffs = [], {}
+    for a, b, tol in pairs:
+        d = float(np.max(np.abs(jacs[a] - jacs[b])))
+        diffs[f"{a}-{b}"] = d
+        rows.append((f"{a} vs {b}", _sci(d), _sci(tol), "ok" if d <= tol else "FAIL"))
+    ok = all(d <= tol for (_, _, tol), d in zip(pairs, diffs.values(), strict=True))
+    return Section(
+        title="Three Jacobian methods agree: RRR arm at a random q",
+        intro=(
+            f"q = {_vec(np.asarray(q))} rad (seed 0). 'analytic' is the geometric closed form "
+            "(v = z x (p_i - p_j), omega = 1 per revolute joint), 'autodiff' is JAX forward "
+            "mode through fk, 'fd' is central differences (f(q+e) - f(q-e)) / 2e. The table "
+            "gives the largest entry-wise difference over all four frames."
+        ),
+        headers=("methods", "max |difference|", "tolerance", "result"),
+        rows=rows,
+        check=(
+            f"exact methods within {_sci(tol_exact)} (rounding), "
+            f"finite differences within {_sci(tol_fd)} ({jnp.dtype(_dtype()).name})"
+        ),
+        ok=ok,
+        values={"q": np.asarray(q), "max_diff": diffs, "jacobians": jacs},
+    )
+
+
+def sample_velocities(ctx: Context) -> Section:
+    """J(q) qdot equals the time derivative of the end-effector path."""
+    arm = planar([1.0, 1.0, 1.0])
+    duration, steps = 1.0, 101
+    q_start = np.array([0.0, 0.3, 0.6])
+    q_end = np.array([1.0, -0.4, 1.2])
+    t = np.linspace(0.0, duration, steps)
+    dt = t[1] - t[0]
+    qd = (q_end - q_start) / duration  # a straight line in joint space: constant speed
+    path_q = jnp.asarray(q_start + t[:, None] * qd, _dtype())
+    ee = np.asarray(_end_effector(arm, path_q), np.float64)  # (T, 3): x, y, theta
+    jac = np.asarray(_jacobian(arm, path_q), np.float64)  # (T, 3, 3)
+    v_jac = jac @ qd  # (T, 3)
+    # central differences at the interior samples: error ~ dt^2 / 6 |p'''|
+    v_num = (ee[2:] - ee[:-2]) / (2 * dt)
+    diff = np.abs(v_jac[1:-1] - v_num)  # (T-2, 3)
+    lin, ang = float(diff[:, :2].max()), float(diff[:, 2].max())
+    speed = float(np.linalg.norm(v_jac[:, :2], axis=-1).max())
+    # truncation dt^2/6 |p'''|, with |p'''| <= reach * |qd|_1^3, plus fk rounding / 2 dt
+    tol = dt**2 / 6 * 3.0 * np.abs(qd).sum() ** 3 + 10 * _eps() * 3.0 / (2 * dt)
+    ok = lin <= tol and ang <= tol
+    shown = range(10, steps - 1, 20)  # t = 0.1, 0.3, ..., 0.9 s
+    rows = [
+        (_num(t[k]), _vec(v_jac[k]), _vec(v_num[k - 1]), _sci(diff[k - 1].max())) for k in shown
+    ]
+    return Section(
+        title="Sample velocities: J(q) qdot along a joint path vs the path's derivative",
+        intro=(
+            f"The RRR arm (unit links) moves in a straight line in joint space from "
+            f"q = {_vec(q_start)} to {_vec(q_end)} rad in {_num(duration)} s ({steps} samples, "
+            f"dt = {_num(dt)} s), so qdot = {_vec(qd)} rad/s. At each sample the Jacobian "
+            "predicts the tip velocity J(q) qdot = (vx, vy, omega); differentiating the tip "
+            "path (x, y, theta) numerically with central differences gives it independently. "
+            f"A few samples are shown; the check covers all {steps - 2} interior samples "
+            f"(peak tip speed {_num(speed)} m/s)."
+        ),
+        headers=("t (s)", "J(q) qdot", "d/dt (x, y, theta)", "max |difference|"),
+        rows=rows,
+        check=(
+            f"max difference {_sci(lin)} m/s (linear), {_sci(ang)} rad/s (angular), "
+            f"within {_sci(tol)} (central-difference error at this dt)"
+        ),
+        ok=ok,
+        values={
+            "t": t,
+            "q": np.asarray(path_q),
+            "qd": qd,
+            "v_jacobian": v_jac,
+            "v_numeric": v_num,
+            "max_diff_linear": lin,
+            "max_diff_angular": ang,
+            "peak_speed": speed,
+        },
+    )
+
+
+def static_torques(ctx: Context) -> Section:
+    """Torques that hold a force at the tip of a 10R arm: J^T F vs the lever arms."""
+    n, length = 10, 5.0
+    arm = planar([length] * n)
+    q = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.0, -0.1, -0.2, -0.3, -0.4])
+    force = np.array([0.0, 5.0])
+    tau = np.asarray(_joint_torques(arm, jnp.asarray(q, _dtype()), jnp.asarray(force, _dtype())))
+    # independent: joint positions from the summed angles, torque = lever arm x force
+    theta = np.cumsum(q)
+    links = length * np.stack([np.cos(theta), np.sin(theta)], -1)
+    joints = np.concatenate([np.zeros((1, 2)), np.cumsum(links, 0)])  # (n+1, 2), last = tip
+    lever = joints[-1] - joints[:-1]
+    tau_ref = lever[:, 0] * force[1] - lever[:, 1] * force[0]
+    diff = np.abs(tau - tau_ref)
+    tol = 100 * _eps() * length * n * float(np.linalg.norm(force))
+    rows = [
+        (str(i + 1), _num(q[i]), _num(tau[i]), _num(tau_ref[i]), _sci(diff[i])) for i in range(n)
+    ]
+    return Section(
+        title="Joint torques for a tip force: 10R arm, links of 5 m, F = [0, 5] N",
+        intro=(
+            "Holding a force F at the tip takes the torques tau = J^T F (J the tip's linear "
+            "Jacobian). Independently, joint i feels the moment of F about itself: "
+            "tau_i = (p_tip - p_i) x F, with the joint positions p_i summed from the link "
+            "vectors in NumPy."
+        ),
+        headers=("joint", "q (rad)", "J^T F (N m)", "(p_tip - p_i) x F (N m)", "|difference|"),
+        rows=rows,
+        check=f"max difference {_sci(diff.max())} within {_sci(tol)}",
+        ok=bool(diff.max() <= tol),
+        values={"q": q, "force": force, "tau": tau, "tau_reference": tau_ref},
+    )
+
+
+SECTIONS: tuple[Callable[[Context], Section], ...] = (
+    rrr_rotation_rows,
+    jacobian_methods,
+    sample_velocities,
+    static_torques,
+)
+
+
+# -- output -----------------------------------------------------------------------------
+
+
+def _text_table(headers, rows, indent="    ") -> str:
+    cols = list(zip(headers, *rows, strict=True))
+    widths = [max(len(c) for c in col) for col in cols]
+    lines = [headers, *rows]
+    out = [
+        indent + "  ".join(c.ljust(w) for c, w in zip(line, widths, strict=True)) for line in lines
+    ]
+    out.insert(1, indent + "  ".join("-" * w for w in widths))
+    return "\n".join(s.rstrip() for s in out)
+
+
+def _wrap(text: str, width: int = 88, indent: str = "    ") -> str:
+    import textwrap
+
+    return textwrap.fill(text, width, initial_indent=indent, subsequent_indent=indent)
+
+
+def format_text(k: int, s: Section) -> str:
+    verdict = "ok" if s.ok else "FAILED"
+    return "\n".join(
+        [
+            f"({k}) {s.title}",
+            _wrap(s.intro),
+            "",
+            _text_table(s.headers, s.rows),
+            "",
+            _wrap(f"check: {s.check} -> {verdict}"),
+            "",
+        ]
+    )
+
+
+def _md_row(cells) -> str:
+    # a literal "|" inside a cell would end it
+    return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
+
+
+def format_markdown(sections: list[Section], header: str) -> str:
+    lines = ["# jaxkin demo: summary", "", header, ""]
+    for k, s in enumerate(sections, 1):
+        lines += [f"## ({k}) {s.title}", "", s.intro, ""]
+        lines.append(_md_row(s.headers))
+        lines.append("|" + "---|" * len(s.headers))
+        lines += [_md_row(row) for row in s.rows]
+        lines += ["", f"**Check:** {s.check}: **{'ok' if s.ok else 'FAILED'}**", ""]
+    passed = sum(s.ok for s in sections)
+    lines.append(f"{passed} of {len(sections)} checks passed.")
+    return "\n".join(lines) + "\n"
+
+
+def run(
+    *, out: str | None = None, quick: bool = False, file: TextIO | None = None
+) -> list[Section]:
+    """Run every demo section, print it, and write ``out/summary.md`` when `out` is given.
+
+    **Arguments:**
+
+    - `out`: a folder for the summary (created if missing), or None for no files.
+    - `quick`: shrink the slow sections.
+    - `file`: where to print; default standard output.
+
+    **Returns:** the list of `Section` results, in order.
+    """
+    file = sys.stdout if file is None else file
+    if out is not None:
+        os.makedirs(out, exist_ok=True)
+    ctx = Context(quick=quick, out=out)
+    dtype = jnp.dtype(_dtype()).name
+    hint = " (set JAX_ENABLE_X64=1 for float64)" if dtype == "float32" else ""
+    header = (
+        f"jaxkin demo: {dtype}{hint}, jax {jax.__version__}, {jax.devices()[0].platform}"
+        f"{', quick' if quick else ''}"
+    )
+    print(header + "\n", file=file, flush=True)
+    sections = []
+    for k, fn in enumerate(SECTIONS, 1):
+        s = fn(ctx)
+        sections.append(s)
+        print(format_text(k, s), file=file, flush=True)
+    passed = sum(s.ok for s in sections)
+    print(f"{passed} of {len(sections)} checks passed.", file=file)
+    if out is not None:
+        path = os.path.join(out, "summary.md")
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(format_markdown(sections, header))
+        print(f"wrote {path}", file=file)
+    return sections
