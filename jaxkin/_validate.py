@@ -40,6 +40,14 @@ def as_float(x, name: str):
     """
     if isinstance(x, jax.Array):
         arr = x
+    elif isinstance(x, list | tuple) and any(map(is_tracer, jax.tree_util.tree_leaves(x))):
+        # a list passed through `jit` or `vmap` arrives as a list of tracers
+        try:
+            arr = jnp.asarray(x)
+        except (ValueError, TypeError) as exc:
+            raise JaxkinError(
+                f"{name}: expected a numeric array, got {describe(x)} ({exc})"
+            ) from None
     else:
         try:
             arr = np.asarray(x)
