@@ -34,6 +34,9 @@ PR at |x| = l1, RPR when the wrist is at the origin.
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -96,29 +99,36 @@ def _length(x, name: str):
     return arr
 
 
-def _broadcast(target, named: dict):
-    """Common dtype and batch shape of a (..., k) target and batch-shaped parameters."""
-    arrays = [target, *named.values()]
-    dt = jnp.result_type(*arrays)
-    if not jnp.issubdtype(dt, jnp.floating):
-        dt = v.float_dtype()
+def _check_batch(target, named: dict):
+    """Raise unless the target's batch shape (...) and the parameters' shapes broadcast."""
     try:
-        batch = jnp.broadcast_shapes(target.shape[:-1], *(a.shape for a in named.values()))
+        jnp.broadcast_shapes(target.shape[:-1], *(a.shape for a in named.values()))
     except ValueError:
         shapes = ", ".join(f"{k} {tuple(a.shape)}" for k, a in named.items())
         raise JaxkinError(
             f"{', '.join(named)}: expected shapes that broadcast with the target's batch shape "
             f"{tuple(target.shape[:-1])}, got {shapes}"
         ) from None
-    return dt, batch
 
 
-def _sanitize(arrays):
-    """(arrays with non-finite entries replaced by 0, (batch...) mask of all-finite)."""
-    ok = jnp.array(True)
-    for a in arrays:
-        ok = ok & jnp.isfinite(a)
-    return [jnp.where(ok, a, 0.0) for a in arrays], ok
+def _prepare(target, lengths, limits=()):
+    """Split a (..., k) target into k arrays; broadcast everything to one batch shape.
+
+    The dtype comes from the target and the lengths; the limits follow it. Non-finite
+    targets or lengths are replaced by 0 and flagged in the returned mask.
+    """
+    dt = jnp.result_type(target, *lengths)
+    if not jnp.issubdtype(dt, jnp.floating):
+        dt = v.float_dtype()
+    parts = [target[..., i] for i in range(target.shape[-1])] + list(lengths)
+    batch = jnp.broadcast_shapes(*(p.shape for p in parts), *(a.shape for a in limits))
+    parts = [jnp.broadcast_to(p.astype(dt), batch) for p in parts]
+    ok = jnp.ones(batch, bool)
+    for p in parts:
+        ok = ok & jnp.isfinite(p)
+    parts = [jnp.where(ok, p, 0.0) for p in parts]
+    limits = [jnp.broadcast_to(a.astype(dt), batch) for a in limits]
+    return parts, limits, ok
 
 
 def _tol(tol, dt, scale):
@@ -138,6 +148,8 @@ def _check_tol(tol):
             ) from None
         if not t >= 0 or not np.isfinite(t):
             raise JaxkinError(f"tol: expected a finite number >= 0 (meters), got {tol!r}")
+        return t
+    return None
 
 
 # -- kernels on batch-shaped arrays of one dtype ---------------------------------------------
@@ -189,13 +201,16 @@ def two_link(target_xy, l1, l2, *, tol=None):
     (or fully folded) both branches coincide. Out of reach, both are the closest
     reach (stretched or folded towards the target) with `valid=False`.
     """
-    _check_tol(tol)
+    tol = _check_tol(tol)
     t = _target(target_xy, "target_xy", 2, "(a tip position [x, y])")
     a1, a2 = _length(l1, "l1"), _length(l2, "l2")
-    dt, batch = _broadcast(t, {"l1": a1, "l2": a2})
-    t = t.astype(dt)
-    args = [jnp.broadcast_to(a.astype(dt), batch) for a in (t[..., 0], t[..., 1], a1, a2)]
-    (x, y, a1, a2), ok = _sanitize(args)
+    _check_batch(t, {"l1": a1, "l2": a2})
+    return _two_link_solve(t, a1, a2, tol=tol)
+
+
+@functools.partial(jax.jit, static_argnames="tol")
+def _two_link_solve(t, a1, a2, *, tol):
+    (x, y, a1, a2), _, ok = _prepare(t, (a1, a2))
     th1, th2, reach = _two_link(x, y, a1, a2, tol)
     return jnp.stack([th1, th2], -1), reach & ok[..., None]
 
@@ -220,14 +235,16 @@ def three_link(target_pose, l1, l2, l3, *, tol=None):
     An unreachable wrist gives the closest wrist reach with the requested tip angle,
     `valid=False`.
     """
-    _check_tol(tol)
+    tol = _check_tol(tol)
     t = _target(target_pose, "target_pose", 3, "(a tip pose [x, y, phi])")
     a1, a2, a3 = _length(l1, "l1"), _length(l2, "l2"), _length(l3, "l3")
-    dt, batch = _broadcast(t, {"l1": a1, "l2": a2, "l3": a3})
-    t = t.astype(dt)
-    parts = (t[..., 0], t[..., 1], t[..., 2], a1, a2, a3)
-    args = [jnp.broadcast_to(a.astype(dt), batch) for a in parts]
-    (x, y, phi, a1, a2, a3), ok = _sanitize(args)
+    _check_batch(t, {"l1": a1, "l2": a2, "l3": a3})
+    return _three_link_solve(t, a1, a2, a3, tol=tol)
+
+
+@functools.partial(jax.jit, static_argnames="tol")
+def _three_link_solve(t, a1, a2, a3, *, tol):
+    (x, y, phi, a1, a2, a3), _, ok = _prepare(t, (a1, a2, a3))
     wx, wy = x - a3 * jnp.cos(phi), y - a3 * jnp.sin(phi)
     th1, th2, reach = _two_link(wx, wy, a1, a2, tol, extra_scale=a3)
     th3 = _wrap(phi[..., None] - th1 - th2)
@@ -269,16 +286,18 @@ def pr(target_xy, l1, d_range=(0.0, 1.0), *, tol=None):
     -+pi/2, d = y) with `valid=False`. A branch with d out of range is returned as
     computed, with `valid=False`.
     """
-    _check_tol(tol)
+    tol = _check_tol(tol)
     t = _target(target_xy, "target_xy", 2, "(a tip position [x, y])")
     a1 = _length(l1, "l1")
     lo, hi = _d_range(d_range)
-    dt, batch = _broadcast(t, {"l1": a1, "d_range": lo})
-    t = t.astype(dt)
-    args = [jnp.broadcast_to(a.astype(dt), batch) for a in (t[..., 0], t[..., 1], a1)]
-    (x, y, a1), ok = _sanitize(args)
-    lo = jnp.broadcast_to(lo.astype(dt), batch)
-    hi = jnp.broadcast_to(hi.astype(dt), batch)
+    _check_batch(t, {"l1": a1, "d_range": lo})
+    return _pr_solve(t, a1, lo, hi, tol=tol)
+
+
+@functools.partial(jax.jit, static_argnames="tol")
+def _pr_solve(t, a1, lo, hi, *, tol):
+    (x, y, a1), (lo, hi), ok = _prepare(t, (a1,), (lo, hi))
+    dt = x.dtype
     ok = ok & ~jnp.isnan(lo) & ~jnp.isnan(hi)
     ax = jnp.abs(x)
     # l1 cos(theta), clipped to 0 beyond |x| = l1 (the link horizontal, closest reach)
@@ -318,7 +337,7 @@ def rpr(target_pose, l3, d_min=0.0, *, tol=None):
     is returned as computed, with `valid=False`. With the wrist at the origin the
     branches coincide (theta1 = 0 and pi).
     """
-    _check_tol(tol)
+    tol = _check_tol(tol)
     t = _target(target_pose, "target_pose", 3, "(a tip pose [x, y, theta_e])")
     a3 = _length(l3, "l3")
     dm = _scalar_like(d_min, "d_min")
@@ -326,11 +345,14 @@ def rpr(target_pose, l3, d_min=0.0, *, tol=None):
         arr = np.asarray(dm)
         if np.any(np.isnan(arr)) or np.any(arr == np.inf):
             raise JaxkinError(f"d_min: expected a lower slide limit < inf, got {arr.tolist()}")
-    dt, batch = _broadcast(t, {"l3": a3, "d_min": dm})
-    t = t.astype(dt)
-    args = [jnp.broadcast_to(a.astype(dt), batch) for a in (t[..., 0], t[..., 1], t[..., 2], a3)]
-    (x, y, th_e, a3), ok = _sanitize(args)
-    dm = jnp.broadcast_to(dm.astype(dt), batch)
+    _check_batch(t, {"l3": a3, "d_min": dm})
+    return _rpr_solve(t, a3, dm, tol=tol)
+
+
+@functools.partial(jax.jit, static_argnames="tol")
+def _rpr_solve(t, a3, dm, *, tol):
+    (x, y, th_e, a3), (dm,), ok = _prepare(t, (a3,), (dm,))
+    dt = x.dtype
     ok = ok & ~jnp.isnan(dm)
     wx, wy = x - a3 * jnp.cos(th_e), y - a3 * jnp.sin(th_e)
     rho = _safe_norm(wx, wy)
