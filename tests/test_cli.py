@@ -1,0 +1,185 @@
+"""The `jaxkin` command line: `jaxkin demo` output checked against independent formulas.
+
+The demo runs once, in a subprocess (float32, as a user gets it), with its compilation
+cache in a temporary folder. Its summary.md is parsed and every number compared with a
+closed form computed here in NumPy.
+"""
+
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jaxkin import _cli
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _run(args, env=None, timeout=300):
+    return subprocess.run(
+        [sys.executable, "-m", "jaxkin", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO,
+        env={**os.environ, **(env or {})},
+    )
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    cache = tmp_path_factory.mktemp("cache")
+    proc = _run(["demo", "--quick", "--out", str(out)], env={"JAXKIN_CACHE_DIR": str(cache)})
+    return proc, out, cache
+
+
+def _cells(line):
+    cells = re.split(r"(?<!\\)\|", line.strip())[1:-1]
+    return [c.strip().replace("\\|", "|") for c in cells]
+
+
+def _tables(text):
+    """{section title: (header cells, [row cells])} for every '## (k) title' and its table."""
+    tables, title, rows = {}, None, []
+    for line in text.splitlines():
+        m = re.match(r"## \(\d+\) (.*)", line)
+        if m:
+            title, rows = m.group(1), []
+        elif title and line.startswith("|") and not line.startswith("|---"):
+            rows.append(_cells(line))
+            tables[title] = (rows[0], rows[1:])
+    return tables
+
+
+def _table(tables, words):
+    found = [t for t in tables if words in t]
+    assert len(found) == 1, f"no single section titled like {words!r}: {list(tables)}"
+    return tables[found[0]]
+
+
+def _vec(cell):
+    return np.array([float(x) for x in cell.strip("[]").split(",")])
+
+
+@pytest.fixture(scope="module")
+def tables(demo):
+    proc, out, _ = demo
+    assert proc.returncode == 0, proc.stderr
+    with open(out / "summary.md", encoding="utf-8") as fh:
+        return _tables(fh.read())
+
+
+def test_demo_runs_and_writes_summary(demo):
+    proc, out, cache = demo
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert (out / "summary.md").is_file()
+    assert "4 of 4 checks passed" in proc.stdout
+    # the persistent compilation cache was written where the CLI was told to put it
+    assert any(cache.iterdir())
+
+
+def test_rotation_rows_rrr(tables):
+    header, rows = _table(tables, "Rotation rows")
+    assert header[:5] == ["frame", "x (m)", "dq1", "dq2", "dq3"]
+    omega = np.array([[float(c) for c in row[2:5]] for row in rows])
+    np.testing.assert_array_equal(omega, [[1, 0, 0], [1, 1, 0], [1, 1, 1], [1, 1, 1]])
+    np.testing.assert_array_equal([float(row[1]) for row in rows], [0, 1, 2, 3])
+
+
+def test_jacobian_methods_agree(tables):
+    _, rows = _table(tables, "Jacobian methods")
+    diffs = {row[0]: float(row[1]) for row in rows}
+    assert set(diffs) == {"analytic vs autodiff", "analytic vs fd", "autodiff vs fd"}
+    # float32: exact methods to rounding, central differences to ~eps^(2/3)
+    assert diffs["analytic vs autodiff"] < 1e-5
+    assert diffs["analytic vs fd"] < 1e-3
+    assert diffs["autodiff vs fd"] < 1e-3
+
+
+def test_sample_velocities_match_closed_form(tables):
+    # the demo's path: q(t) = q0 + t (q1 - q0) over 1 s, RRR with unit links
+    q0, q1 = np.array([0.0, 0.3, 0.6]), np.array([1.0, -0.4, 1.2])
+    qd = q1 - q0
+    _, rows = _table(tables, "Sample velocities")
+    assert len(rows) >= 3
+    for row in rows:
+        t = float(row[0])
+        theta = np.cumsum(q0 + t * qd)
+        rate = np.cumsum(qd)  # d(theta_k)/dt
+        v = np.array([-(rate * np.sin(theta)).sum(), (rate * np.cos(theta)).sum(), rate[-1]])
+        np.testing.assert_allclose(_vec(row[1]), v, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(_vec(row[2]), v, rtol=0, atol=1e-3)
+
+
+def test_10r_torques_match_cross_product(tables):
+    q = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.0, -0.1, -0.2, -0.3, -0.4])
+    force = np.array([0.0, 5.0])
+    theta = np.cumsum(q)
+    p = np.concatenate([[[0.0, 0.0]], np.cumsum(5.0 * np.c_[np.cos(theta), np.sin(theta)], 0)])
+    r = p[-1] - p[:-1]
+    tau_ref = r[:, 0] * force[1] - r[:, 1] * force[0]
+    header, rows = _table(tables, "Joint torques")
+    assert header[2] == "J^T F (N m)"
+    assert [int(row[0]) for row in rows] == list(range(1, 11))
+    np.testing.assert_allclose([float(row[1]) for row in rows], q, atol=1e-12)
+    # 6 significant digits in the table, float32 underneath
+    np.testing.assert_allclose([float(row[2]) for row in rows], tau_ref, rtol=2e-5, atol=1e-4)
+    np.testing.assert_allclose([float(row[3]) for row in rows], tau_ref, rtol=2e-5, atol=1e-4)
+
+
+def test_console_shows_the_summary_numbers(demo, tables):
+    proc = demo[0]
+    _, rows = _table(tables, "Joint torques")
+    for row in rows:
+        assert row[2] in proc.stdout
+
+
+def test_bad_option_is_one_line_exit_2():
+    proc = _run(["demo", "--no-such-option"], timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "--no-such-option" in lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.fixture
+def no_cache(monkeypatch):
+    # in-process calls must not point this test session's JAX at an on-disk cache
+    monkeypatch.setattr(_cli, "_enable_compilation_cache", lambda: None)
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [([], "COMMAND"), (["nonsense"], "nonsense"), (["demo", "--out"], "--out")],
+)
+def test_usage_errors_in_process(no_cache, capsys, argv, needle):
+    with pytest.raises(SystemExit) as exc:
+        _cli.main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]
+
+
+def test_out_is_a_file(no_cache, capsys, tmp_path):
+    path = tmp_path / "taken"
+    path.write_text("x")
+    assert _cli.main(["demo", "--out", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "taken" in err[0]
+    assert _cli.main(["demo", "--out", str(path / "below")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "below" in err[0]
+
+
+def test_help_lists_subcommands(no_cache, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _cli.main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^\s+demo\s", out, re.M)
