@@ -183,3 +183,15 @@ def test_help_lists_subcommands(no_cache, capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert re.search(r"^\s+demo\s", out, re.M)
+
+
+def test_cli_and_demo_load_neither_mujoco_nor_matplotlib():
+    code = (
+        "import sys, jaxkin, jaxkin._cli, jaxkin._demo; "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'mujoco', 'matplotlib'}))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
