@@ -18,23 +18,49 @@ from jaxkin import _cli
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _run(args, env=None, timeout=300):
-    return subprocess.run(
-        [sys.executable, "-m", "jaxkin", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=REPO,
-        env={**os.environ, **(env or {})},
-    )
+IMPORTS = (
+    "import sys, jaxkin, jaxkin._cli, jaxkin._demo; "
+    "print(sorted({m.split('.')[0] for m in sys.modules} & {'mujoco', 'matplotlib'}))"
+)
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory):
+def procs(tmp_path_factory):
+    """The subprocesses of this module, started together so that they share the cores."""
     out = tmp_path_factory.mktemp("demo")
     cache = tmp_path_factory.mktemp("cache")
-    proc = _run(["demo", "--quick", "--out", str(out)], env={"JAXKIN_CACHE_DIR": str(cache)})
-    return proc, out, cache
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    commands = {
+        "demo": ["-m", "jaxkin", "demo", "--quick", "--out", str(out)],
+        "bad_option": ["-m", "jaxkin", "demo", "--no-such-option"],
+        "imports": ["-c", IMPORTS],
+    }
+    started = {
+        name: subprocess.Popen(
+            [sys.executable, *args],
+            cwd=REPO,
+            env={**env, "JAXKIN_CACHE_DIR": str(cache)},
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for name, args in commands.items()
+    }
+    done = {}
+    for name, proc in started.items():
+        try:
+            stdout, stderr = proc.communicate(timeout=300)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            stdout, stderr = proc.communicate()
+        done[name] = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    return done, out, cache
+
+
+@pytest.fixture(scope="module")
+def demo(procs):
+    done, out, cache = procs
+    return done["demo"], out, cache
 
 
 def _cells(line):
@@ -139,8 +165,8 @@ def test_console_shows_the_summary_numbers(demo, tables):
         assert row[2] in proc.stdout
 
 
-def test_bad_option_is_one_line_exit_2():
-    proc = _run(["demo", "--no-such-option"], timeout=120)
+def test_bad_option_is_one_line_exit_2(procs):
+    proc = procs[0]["bad_option"]
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
@@ -185,13 +211,7 @@ def test_help_lists_subcommands(no_cache, capsys):
     assert re.search(r"^\s+demo\s", out, re.M)
 
 
-def test_cli_and_demo_load_neither_mujoco_nor_matplotlib():
-    code = (
-        "import sys, jaxkin, jaxkin._cli, jaxkin._demo; "
-        "print(sorted({m.split('.')[0] for m in sys.modules} & {'mujoco', 'matplotlib'}))"
-    )
-    proc = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO
-    )
+def test_cli_and_demo_load_neither_mujoco_nor_matplotlib(procs):
+    proc = procs[0]["imports"]
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
