@@ -1,40 +1,38 @@
 """Run the peer IK solvers on one problem file; meant for the peers venv (bench/.peers).
 
 Peers: roboticstoolbox-python's C++ `ik_LM` (`rtb`, one target at a time in a Python loop)
-and pytorch_kinematics' `PseudoInverseIK` (`ptk`, batched over all targets, CPU, float64).
-This script imports neither jaxkin nor jax, so it runs beside jaxkin's benchmark in a venv of
-its own. Before timing a peer it checks that the peer's forward kinematics of `q0` equals an
-independent NumPy URDF chain (`UrdfChain` below) to 1e-6, and refuses to report a peer whose
-kinematics differ.
+and pytorch_kinematics' `PseudoInverseIK` (`ptk`, batched over all targets, CPU, float64 by
+default). This script imports neither jaxkin nor jax, so it runs beside jaxkin's benchmark in
+a venv of its own. Before timing a peer it checks that the peer's forward kinematics of `q0`
+equals an independent NumPy URDF chain (`UrdfChain` below, xml.etree) to 1e-6, and refuses to
+report a peer whose kinematics differ. See bench/peers/README.md.
 
-Setup (once, idempotent, a few minutes):
+Setup (once, idempotent): `bash bench/peers/setup.sh`.
 
-    bash bench/peers/setup.sh
-
-Make a problem (random in-limit configurations, their link poses by the NumPy chain, random
-in-limit starting guesses):
+Make a problem (targets = NumPy fk of random in-limit q, random in-limit starting guesses):
 
     bench/.peers/bin/python bench/peers/run_peers.py --make-problem 1000 --seed 0 \
         --problem /tmp/panda_ik.npz [--urdf PATH]
 
-Solve it with the peers and save the solutions:
+Solve it with the peers:
 
     bench/.peers/bin/python bench/peers/run_peers.py --problem /tmp/panda_ik.npz \
-        --out /tmp/panda_ik_peers.npz [--only rtb,ptk]
+        --out /tmp/panda_ik_peers.npz [--only rtb,ptk] [--torch-threads 1]
 
-The problem file (`.npz`) holds `urdf` (path), `ee` (link name), `T` (N, 4, 4) target poses
-of `ee` in the URDF's root frame, `q0` (N, n) starting guesses, `lower`, `upper` (n,) joint
-limits, `pos_tol` (m) and `rot_tol` (rad). The output holds, per peer `p` in {rtb, ptk}:
-`q_p` (N, n) solutions, `time_p` (s, wall time of the timed run), `config_p` (str), and
-`claimed_p` (N,) bool, the peer's own success flag. It also prints, per peer, the success rate
-judged by the NumPy chain: position error < pos_tol, rotation angle < rot_tol, and
-lower <= q <= upper.
+Problem file (`.npz`): `urdf` (path), `ee` (link name), `T` (N, 4, 4) target poses of `ee` in
+the URDF's root frame, `q0` (N, n) starting guesses, `lower`, `upper` (n,) joint limits,
+`pos_tol` (m), `rot_tol` (rad); optional `q_true` (N, n), checked to reach `T`.
+
+Output file (`.npz`), per peer `p` in {rtb, ptk}: `q_p` (N, n) solutions (float64), `time_p`
+(s, wall time of the timed run), `cpu_p` (s, CPU time of this process over that run),
+`config_p` (str), `claimed_p` (N,) bool, the peer's own success flag. It also prints, per
+peer, the success rate judged by the NumPy chain: position error < pos_tol, rotation angle <
+rot_tol, and lower - 1e-6 <= q <= upper + 1e-6 (and with the exact limits).
 
 Timing: `rtb` is warmed up on the first 20 targets, then the loop over all N targets is timed
 (Python loop, numpy-to-C++ conversions and all). `ptk` is run twice on all N targets and the
 second run is reported; the timed call includes the per-call setup (torch tensors of targets
 and guesses, the random retries, the `PseudoInverseIK` object), not the one-time chain build.
-Machines here are noisy (about +-30 %): compare with jaxkin in the same run.
 """
 
 import argparse
@@ -53,7 +51,7 @@ PTK_SEED = 0
 RTB_TOL = 5e-7
 RTB_WARMUP = 20
 LIMIT_SLACK = 1e-6
-PTK_THREADS = 0
+PTK_THREADS = 1  # torch default (2 here) is 3-4x slower when other processes load the cores
 
 
 def default_urdf():
