@@ -68,11 +68,14 @@ def _safe_norm(x, y):
     return _safe_sqrt(x * x + y * y)
 
 
+def _fix_pi(angle):
+    """Map -pi (atan2 of -0.0, say) to pi, for angles already in [-pi, pi]."""
+    return jnp.where(angle <= -np.pi, angle + 2 * np.pi, angle)
+
+
 def _wrap(angle):
-    """Angle wrapped to (-pi, pi]."""
-    w = jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
-    # atan2 may return -pi exactly (from -0.0); the documented range excludes it
-    return jnp.where(w <= -np.pi, w + 2 * np.pi, w)
+    """Any angle wrapped to (-pi, pi] (without trigonometry: cheaper to compile and run)."""
+    return _fix_pi(angle - 2 * np.pi * jnp.ceil((angle - np.pi) / (2 * np.pi)))
 
 
 # -- host-side input handling --------------------------------------------------------------
@@ -163,19 +166,27 @@ def _two_link(x, y, l1, l2, tol, extra_scale=0.0):
     # tan^2(theta2 / 2) = ((l1+l2)^2 - r^2) / (r^2 - (l1-l2)^2). Factored, the differences
     # lose no digits near the boundary, and clipping them gives the stretched (theta2 = 0)
     # or folded (theta2 = pi) closest reach when the target is out of the annulus.
-    num = _safe_sqrt(jnp.maximum(lsum - r, 0.0) * (lsum + r))
-    den = _safe_sqrt(jnp.maximum(r - ldiff, 0.0) * (r + ldiff))
-    t2 = 2.0 * _safe_atan2(num, den)
-    theta2 = jnp.stack([t2, -t2], -1)
-    l1b, l2b = l1[..., None], l2[..., None]
-    s2, c2 = jnp.sin(theta2), jnp.cos(theta2)
-    theta1 = _safe_atan2(y, x)[..., None] - _safe_atan2(l2b * s2, l1b + l2b * c2)
-    theta1 = _wrap(theta1)
-    theta2 = _wrap(theta2)
-    # reach is decided by the residual of the returned configuration itself
-    fx = l1b * jnp.cos(theta1) + l2b * jnp.cos(theta1 + theta2)
-    fy = l1b * jnp.sin(theta1) + l2b * jnp.sin(theta1 + theta2)
-    err = _safe_norm(fx - x[..., None], fy - y[..., None])
+    n2 = jnp.maximum(lsum - r, 0.0) * (lsum + r)
+    m2 = jnp.maximum(r - ldiff, 0.0) * (r + ldiff)
+    n, m = _safe_sqrt(n2), _safe_sqrt(m2)
+    t2 = 2.0 * _safe_atan2(n, m)  # [0, pi]
+    theta2 = jnp.stack([t2, _fix_pi(-t2)], -1)
+    # cos and sin of theta2 from the half-angle tangent n / m
+    d2 = n2 + m2
+    deg = d2 == 0  # a zero-length link: theta2 is arbitrary, take 0
+    d2 = jnp.where(deg, 1.0, d2)
+    c2 = jnp.where(deg, 1.0, (m2 - n2) / d2)
+    s2 = jnp.where(deg, 0.0, 2.0 * n * m / d2)
+    s2 = jnp.stack([s2, -s2], -1)
+    # the elbow triangle puts the tip at (p, q) in the frame of link 1; theta1 turns that
+    # vector onto (x, y): theta1 = atan2(y, x) - atan2(q, p) in one atan2
+    p = (l1 + l2 * c2)[..., None]
+    q = l2[..., None] * s2
+    xb, yb = x[..., None], y[..., None]
+    theta1 = _fix_pi(_safe_atan2(yb * p - xb * q, xb * p + yb * q))
+    # the tip lies at distance |(p, q)| from the base, in the target's direction (or
+    # anywhere, when r = 0): the residual is the gap between the two distances
+    err = jnp.abs(_safe_norm(p, q) - r[..., None])
     tol = _tol(tol, x.dtype, lsum + r + extra_scale)
     reach = err <= jnp.asarray(tol, x.dtype)[..., None]
     return theta1, theta2, reach
@@ -304,10 +315,10 @@ def _pr_solve(t, a1, lo, hi, *, tol):
     lc = _safe_sqrt(jnp.maximum(a1 - ax, 0.0) * (a1 + ax))
     lcb = jnp.stack([lc, -lc], -1)
     xb = jnp.broadcast_to(-x[..., None], lcb.shape)
-    theta = _wrap(_safe_atan2(xb, lcb))
+    theta = _fix_pi(_safe_atan2(xb, lcb))
     d = y[..., None] - lcb
-    a1b = a1[..., None]
-    err = _safe_norm(-a1b * jnp.sin(theta) - x[..., None], d + a1b * jnp.cos(theta) - y[..., None])
+    # the tip reaches (x, y) exactly when |x| <= l1; beyond, it stops |x| - l1 short
+    err = jnp.maximum(ax - a1, 0.0)[..., None]
     tol = jnp.asarray(_tol(tol, dt, a1 + _safe_norm(x, y)), dt)[..., None]
     valid = (err <= tol) & (d >= lo[..., None] - tol) & (d <= hi[..., None] + tol)
     return jnp.stack([d, theta], -1), valid & ok[..., None]
@@ -356,8 +367,8 @@ def _rpr_solve(t, a3, dm, *, tol):
     ok = ok & ~jnp.isnan(dm)
     wx, wy = x - a3 * jnp.cos(th_e), y - a3 * jnp.sin(th_e)
     rho = _safe_norm(wx, wy)
-    th1_0 = _safe_atan2(wy, wx)
-    th1 = jnp.stack([th1_0, _wrap(th1_0 + np.pi)], -1)
+    th1_0 = _fix_pi(_safe_atan2(wy, wx))
+    th1 = jnp.stack([th1_0, jnp.where(th1_0 > 0, th1_0 - np.pi, th1_0 + np.pi)], -1)
     d2 = jnp.stack([rho, -rho], -1)
     th3 = _wrap(th_e[..., None] - th1)
     tol = jnp.asarray(_tol(tol, dt, a3 + _safe_norm(x, y)), dt)[..., None]

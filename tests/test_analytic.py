@@ -16,6 +16,8 @@ import jaxkin as jk
 A = jk.analytic
 TOL = {jnp.float32: 2e-5, jnp.float64: 1e-10}
 DTYPES = [jnp.float64, jnp.float32]
+# one compile per shape instead of one per primitive: keeps the suite fast
+END_EFFECTOR = jax.jit(jk.end_effector)
 
 
 def wrap(a):
@@ -24,7 +26,7 @@ def wrap(a):
 
 def tip(chain, sols):
     """(..., branches, 3) tip poses of (..., branches, n) solutions."""
-    return np.asarray(jk.end_effector(chain, sols), np.float64)
+    return np.asarray(END_EFFECTOR(chain, sols), np.float64)
 
 
 def assert_valid_reach(chain, sols, valid, target, atol, pose=False):
@@ -54,7 +56,7 @@ def test_two_link_round_trip(rng, dtype):
     l1, l2 = 1.0, 0.7
     chain = jk.planar(jnp.array([l1, l2], dtype))
     q = jnp.asarray(rng.uniform(-np.pi, np.pi, (64, 2)), dtype)
-    target = jk.end_effector(chain, q)[..., :2]
+    target = END_EFFECTOR(chain, q)[..., :2]
     sols, valid = A.two_link(target, l1, l2)
     assert sols.shape == (64, 2, 2) and valid.shape == (64, 2)
     assert sols.dtype == dtype
@@ -76,7 +78,7 @@ def test_three_link_round_trip(rng, dtype):
     lengths = (0.8, 1.1, 0.4)
     chain = jk.planar(jnp.array(lengths, dtype))
     q = jnp.asarray(rng.uniform(-np.pi, np.pi, (64, 3)), dtype)
-    pose = jk.end_effector(chain, q)
+    pose = END_EFFECTOR(chain, q)
     # phi outside (-pi, pi] must work too
     pose = pose.at[:16, 2].add(4 * np.pi)
     sols, valid = A.three_link(pose, *lengths)
@@ -91,13 +93,13 @@ def test_pr_round_trip(rng, dtype):
     chain = A.pr_chain(jnp.asarray(l1, dtype), d_range=(0.0, 1.0))
     n = 64
     q = np.stack([rng.uniform(0.0, 1.0, n), rng.uniform(-np.pi, np.pi, n)], -1)
-    target = jk.end_effector(chain, jnp.asarray(q, dtype))[..., :2]
+    target = END_EFFECTOR(chain, jnp.asarray(q, dtype))[..., :2]
     sols, valid = A.pr(target, l1, d_range=(0.0, 1.0))
     assert sols.shape == (n, 2, 2) and sols.dtype == dtype
     assert np.all(np.asarray(valid).any(-1))
     assert_valid_reach(chain, sols, valid, np.asarray(target), TOL[dtype])
     # validity is exactly the slide range for reachable targets (d away from the limits)
-    d = np.asarray(sols[..., 0], np.float64)
+    d = np.asarray(sols, np.float64)[..., 0]
     inside = (d >= 0.0) & (d <= 1.0)
     clear = np.abs(d) > 1e-4
     clear &= np.abs(d - 1.0) > 1e-4
@@ -113,7 +115,7 @@ def test_rpr_round_trip(rng, dtype):
         [rng.uniform(-np.pi, np.pi, n), rng.uniform(0.05, 2.0, n), rng.uniform(-np.pi, np.pi, n)],
         -1,
     )
-    pose = jk.end_effector(chain, jnp.asarray(q, dtype))
+    pose = END_EFFECTOR(chain, jnp.asarray(q, dtype))
     sols, valid = A.rpr(pose, l3)
     assert sols.shape == (n, 2, 3) and sols.dtype == dtype
     v = np.asarray(valid)
@@ -123,7 +125,7 @@ def test_rpr_round_trip(rng, dtype):
     # branch 1 (d2 < 0) still reaches the pose; only the slide limit rules it out
     assert_valid_reach(chain, sols, np.ones_like(v), np.asarray(pose, np.float64), TOL[dtype])
     atol = 1e-4 if dtype == jnp.float32 else 1e-9
-    assert np.allclose(wrap(np.asarray(sols[:, 0], np.float64) - q), 0, atol=atol)
+    assert np.allclose(wrap(np.asarray(sols, np.float64)[:, 0] - q), 0, atol=atol)
     # with the limit lowered, branch 1 becomes valid
     _, valid_neg = A.rpr(pose, l3, d_min=-np.inf)
     assert np.all(np.asarray(valid_neg))
@@ -142,7 +144,8 @@ def test_array_valued_lengths(rng):
         -1,
     )
     sols, valid = A.two_link(target, l1, l2)
-    assert np.all(np.asarray(valid))
+    sols, valid = np.asarray(sols), np.asarray(valid)
+    assert np.all(valid)
     for i in range(0, n, 8):
         chain = jk.planar([l1[i], l2[i]])
         assert_valid_reach(chain, sols[i], valid[i], target[i], 1e-10)
@@ -198,13 +201,13 @@ def test_pr_branch_order_and_boundary():
 def test_chain_conventions():
     # the API's formulas: PR tip (-l1 sin(theta), d + l1 cos(theta)); RPR wrist at d2 e(theta1)
     l1, d, th = 0.5, 0.3, 0.7
-    ee = np.asarray(jk.end_effector(A.pr_chain(l1, (0.0, 1.0)), [d, th]))
+    ee = np.asarray(END_EFFECTOR(A.pr_chain(l1, (0.0, 1.0)), [d, th]))
     assert np.allclose(ee[:2], [-l1 * np.sin(th), d + l1 * np.cos(th)], atol=1e-12)
     assert np.allclose(
         np.asarray(A.pr_chain(l1, (-0.5, 2.0)).limits), [[-0.5, 2.0], [-np.inf, np.inf]]
     )
     l3, t1, d2, t3 = 0.6, 0.4, 1.3, -1.1
-    frames = np.asarray(jk.fk(A.rpr_chain(l3, d_min=0.2), [t1, d2, t3]))
+    frames = np.asarray(jax.jit(jk.fk)(A.rpr_chain(l3, d_min=0.2), [t1, d2, t3]))
     assert np.allclose(frames[2, :2], [d2 * np.cos(t1), d2 * np.sin(t1)], atol=1e-12)
     assert np.allclose(
         frames[3],
@@ -239,7 +242,7 @@ def test_unreachable_three_link_and_rpr():
     pose = [0.2 + 0.6 * np.cos(0.3), 0.6 * np.sin(0.3), 0.3]
     sr, vr = A.rpr(pose, 0.6, d_min=0.5)
     assert np.all(np.isfinite(np.asarray(sr))) and not np.any(np.asarray(vr))
-    assert np.allclose(np.asarray(sr[:, 1]), [0.2, -0.2])
+    assert np.allclose(np.asarray(sr)[:, 1], [0.2, -0.2])
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
@@ -277,11 +280,11 @@ def test_course_example_full_reach(dtype):
 
 def test_branches_coincide_when_folded_and_at_wrist_origin():
     sols, valid = A.two_link([0.4, 0.0], 1.0, 0.6)
-    assert np.allclose(np.asarray(sols[0]), np.asarray(sols[1]))
-    assert np.allclose(np.asarray(sols[0]), [0.0, np.pi]) and np.all(np.asarray(valid))
+    assert np.allclose(np.asarray(sols)[0], np.asarray(sols)[1])
+    assert np.allclose(np.asarray(sols)[0], [0.0, np.pi]) and np.all(np.asarray(valid))
     sols, valid = A.rpr([0.6, 0.0, 0.0], 0.6)
-    assert np.allclose(np.asarray(sols[:, 1]), 0.0) and np.all(np.asarray(valid))
-    assert np.allclose(np.asarray(sols[:, 0]), [0.0, np.pi])
+    assert np.allclose(np.asarray(sols)[:, 1], 0.0) and np.all(np.asarray(valid))
+    assert np.allclose(np.asarray(sols)[:, 0], [0.0, np.pi])
 
 
 # -- batching, jit, grad -------------------------------------------------------------------------
@@ -299,29 +302,34 @@ def _cases(rng):
     ]
 
 
-def test_batch_broadcast_equals_loop_and_vmap(rng):
+def test_batch_broadcast_equals_loop(rng):
     for fn, target, lengths, kw in _cases(rng):
         sols, valid = fn(target, *lengths, **kw)
         assert sols.shape[:3] == (2, 3, 2) and valid.shape == (2, 3, 2), fn.__name__
+        sols, valid = np.asarray(sols), np.asarray(valid)
         for i in range(2):
             for j in range(3):
                 lij = [np.asarray(length)[j] if np.ndim(length) else length for length in lengths]
                 s, v = fn(target[i, j], *lij, **kw)
-                assert np.allclose(np.asarray(sols[i, j]), np.asarray(s), atol=1e-12), fn.__name__
-                assert np.array_equal(np.asarray(valid[i, j]), np.asarray(v)), fn.__name__
-        la = lengths[0]
-        vm = jax.vmap(lambda t, a, fn=fn, lengths=lengths, kw=kw: fn(t, a, *lengths[1:], **kw))
-        s, v = vm(jnp.asarray(target[0]), jnp.asarray(la))
-        assert np.allclose(np.asarray(s), np.asarray(sols[0]), atol=1e-12), fn.__name__
-        assert np.array_equal(np.asarray(v), np.asarray(valid[0])), fn.__name__
+                assert np.allclose(sols[i, j], np.asarray(s), atol=1e-12), fn.__name__
+                assert np.array_equal(valid[i, j], np.asarray(v)), fn.__name__
 
 
-def test_jit_equals_eager(rng):
+def test_jit_and_vmap_equal_eager(rng):
     for fn, target, lengths, kw in _cases(rng):
         eager = fn(target, *lengths, **kw)
-        jitted = jax.jit(lambda t, fn=fn, lengths=lengths, kw=kw: fn(t, *lengths, **kw))(target)
-        assert np.allclose(np.asarray(eager[0]), np.asarray(jitted[0]), atol=1e-12), fn.__name__
-        assert np.array_equal(np.asarray(eager[1]), np.asarray(jitted[1])), fn.__name__
+
+        def both(t, a, fn=fn, lengths=lengths, kw=kw):
+            # one compile holds the jitted batched call and a vmap over the first axis
+            batched = fn(t, a, *lengths[1:], **kw)
+            mapped = jax.vmap(lambda ti, ai: fn(ti, ai, *lengths[1:], **kw))(t[0], a)
+            return batched, mapped
+
+        (js, jv), (vs, vv) = jax.jit(both)(jnp.asarray(target), jnp.asarray(lengths[0]))
+        assert np.allclose(np.asarray(eager[0]), np.asarray(js), atol=1e-12), fn.__name__
+        assert np.array_equal(np.asarray(eager[1]), np.asarray(jv)), fn.__name__
+        assert np.allclose(np.asarray(vs), np.asarray(eager[0][0]), atol=1e-12), fn.__name__
+        assert np.array_equal(np.asarray(vv), np.asarray(eager[1][0])), fn.__name__
 
 
 def test_float32_stays_float32():
@@ -341,27 +349,29 @@ def test_grad_is_inverse_jacobian(rng):
     chain = jk.planar([l1, l2])
     q = rng.uniform(-2.5, 2.5, (8, 2))
     q[:, 1] = np.sign(q[:, 1]) * np.clip(np.abs(q[:, 1]), 0.3, 2.8)  # away from singularities
-    target = jk.end_effector(chain, q)[..., :2]
-    dsol = jax.vmap(jax.jacfwd(lambda t: A.two_link(t, l1, l2)[0]))(target)  # (8, 2, 2, 2)
-    jac = np.asarray(jk.jacobian(chain, q))[:, :2, :]  # (8, 2, 2), d tip / d q
+    target = END_EFFECTOR(chain, q)[..., :2]
+    dsol = jax.jit(jax.vmap(jax.jacfwd(lambda t: A.two_link(t, l1, l2)[0])))(target)  # (8, 2, 2, 2)
+    jac = np.asarray(jax.jit(jk.jacobian)(chain, q))[:, :2, :]  # (8, 2, 2), d tip / d q
     branch = np.where(q[:, 1] >= 0, 0, 1)
     d = np.asarray(dsol)[np.arange(8), branch]  # (8, 2 joints, 2 target)
     assert np.allclose(d @ jac, np.eye(2), atol=1e-8)
 
 
 def test_grad_finite_at_singular_points():
-    targets = [[2.0, 0.0], [5.0, 1.0], [0.0, 0.0], [0.3, 0.0]]
-    for t in targets:
-        g = jax.jacfwd(lambda t: A.two_link(t, 1.0, 1.0)[0])(jnp.asarray(t))
-        assert np.all(np.isfinite(np.asarray(g))), t
-        g = jax.grad(lambda t: A.three_link(t, 1.0, 1.0, 0.5)[0].sum())(jnp.asarray(t + [0.2]))
-        assert np.all(np.isfinite(np.asarray(g))), t
-        g = jax.grad(lambda t: A.pr(t, 0.3)[0].sum())(jnp.asarray(t))
-        assert np.all(np.isfinite(np.asarray(g))), t
-        g = jax.grad(lambda t: A.rpr(t, 0.0)[0].sum())(jnp.asarray(t + [0.0]))
-        assert np.all(np.isfinite(np.asarray(g))), t
+    # full reach, beyond reach, the origin (folded, any theta1), |x| = l1 for the PR arm
+    t2 = jnp.array([[2.0, 0.0], [5.0, 1.0], [0.0, 0.0], [0.3, 0.0]])
+    t3 = jnp.concatenate([t2, jnp.zeros((4, 1))], -1)
+    calls = [
+        (lambda t: A.two_link(t, 1.0, 1.0)[0], t2),
+        (lambda t: A.three_link(t + jnp.array([0.5, 0.0, 0.0]), 1.0, 1.0, 0.5)[0], t3),
+        (lambda t: A.pr(t, 0.3)[0], t2),
+        (lambda t: A.rpr(t, 0.0)[0], t3),  # wrist at the origin for the third target
+    ]
+    for f, t in calls:
+        g = jax.jit(jax.vmap(jax.jacfwd(f)))(t)
+        assert np.all(np.isfinite(np.asarray(g)))
     # and with respect to the link lengths
-    g = jax.grad(lambda a: A.two_link(jnp.array([1.2, 0.4]), a, 0.8)[0].sum())(1.0)
+    g = jax.jit(jax.grad(lambda a: A.two_link(jnp.array([1.2, 0.4]), a, 0.8)[0].sum()))(1.0)
     assert np.isfinite(float(g))
 
 
