@@ -11,9 +11,15 @@ import numpy as np
 from ._errors import JaxkinError
 from ._spatial import SpatialChain
 
+# Lower bounds for the mass and inertia of moving bodies, applied only to a model that
+# MuJoCo would otherwise refuse: kinematics needs no mass.
+_MIN_MASS = 1e-9  # kg
+_MIN_INERTIA = 1e-12  # kg m^2
+
 
 def _is_xml_text(s: str) -> bool:
-    return s.lstrip().startswith("<")
+    # a byte-order mark may precede text read from a file
+    return s.lstrip("\ufeff \t\r\n").startswith("<")
 
 
 def _prepare_urdf(root: ET.Element) -> str:
@@ -32,47 +38,84 @@ def _prepare_urdf(root: ET.Element) -> str:
     for old in root.findall("mujoco"):
         root.remove(old)
     ext = ET.SubElement(root, "mujoco")
-    ET.SubElement(
-        ext, "compiler", fusestatic="false", discardvisual="true", strippath="false"
-    )
+    ET.SubElement(ext, "compiler", fusestatic="false", discardvisual="true", strippath="false")
     return ET.tostring(root, encoding="unicode")
 
 
 def compile_model(source: str):
-    """An `mujoco.MjModel` from a file path or XML text (MJCF or URDF)."""
+    """A `mujoco.MjModel` from a file path or XML text (MJCF or URDF).
+
+    **Arguments:**
+
+    - `source`: a file path, or the XML text itself.
+
+    **Returns:** the compiled model. URDF goes through `_prepare_urdf` first; an MJCF
+    file compiles from its path, so that its includes and assets resolve. Moving bodies
+    without mass or inertia, which MuJoCo refuses, get tiny ones (`_MIN_MASS`,
+    `_MIN_INERTIA`); a model that compiles as it is stays untouched.
+
+    **Raises:** `JaxkinError` for a missing file, malformed XML, a root element other than
+    ``<mujoco>`` or ``<robot>``, or a model MuJoCo cannot compile.
+    """
     import mujoco
 
     if _is_xml_text(source):
-        text, directory = source, None
+        text, path = source, None
     else:
+        if not source.strip():
+            raise JaxkinError("path_or_xml: expected a path or XML text, got an empty string")
+        if os.path.isdir(source):
+            raise JaxkinError(f"path_or_xml: {source!r} is a directory, not a model file")
         if not os.path.isfile(source):
-            raise JaxkinError(f"path_or_xml: no such file {source!r} (nor XML text)")
-        with open(source, encoding="utf-8") as fh:
+            raise JaxkinError(
+                f"path_or_xml: no such file {source!r} (nor XML text starting with '<')"
+            )
+        with open(source, encoding="utf-8-sig") as fh:
             text = fh.read()
-        directory = os.path.dirname(os.path.abspath(source))
+        path = os.path.abspath(source)
     try:
-        root = ET.fromstring(text)
+        root = ET.fromstring(text.lstrip("\ufeff"))
     except ET.ParseError as exc:
         raise JaxkinError(f"path_or_xml: not well-formed XML ({exc})") from None
     if root.tag == "robot":
-        text = _prepare_urdf(root)
+        text, path = _prepare_urdf(root), None
     elif root.tag != "mujoco":
         raise JaxkinError(
             f"path_or_xml: expected an MJCF (<mujoco>) or URDF (<robot>) root element, "
             f"got <{root.tag}>"
         )
     try:
-        if directory is not None and root.tag == "mujoco":
-            return mujoco.MjModel.from_xml_path(os.path.abspath(source))
-        return mujoco.MjModel.from_xml_string(text)
+        try:
+            if path is not None:
+                return mujoco.MjModel.from_xml_path(path)
+            return mujoco.MjModel.from_xml_string(text)
+        except ValueError as exc:
+            # common in URDFs whose only geometry is the meshes dropped above
+            if "mass and inertia" not in str(exc):
+                raise
+        spec = (
+            mujoco.MjSpec.from_file(path) if path is not None else mujoco.MjSpec.from_string(text)
+        )
+        spec.compiler.boundmass = max(spec.compiler.boundmass, _MIN_MASS)
+        spec.compiler.boundinertia = max(spec.compiler.boundinertia, _MIN_INERTIA)
+        return spec.compile()
     except ValueError as exc:
         raise JaxkinError(f"path_or_xml: MuJoCo could not compile the model: {exc}") from None
 
 
-def _names(model, objtype, count) -> list[str]:
+def _names(model, objtype, count) -> list[str | None]:
+    """Names of the objects by id; None for an unnamed one (it cannot be asked for)."""
     import mujoco
 
-    return [mujoco.mj_id2name(model, objtype, i) or f"<unnamed {i}>" for i in range(count)]
+    return [mujoco.mj_id2name(model, objtype, i) or None for i in range(count)]
+
+
+def _named(names) -> list[str]:
+    return [x for x in names if x is not None]
+
+
+def _body_label(bodies, b: int) -> str:
+    return bodies[b] if bodies[b] is not None else f"<body {b}>"
 
 
 def _quat_to_mat(q) -> np.ndarray:
@@ -118,16 +161,20 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
     import mujoco
 
     if not isinstance(path_or_xml, str | os.PathLike):
-        raise JaxkinError(f"path_or_xml: expected a path or XML text, got {type(path_or_xml).__name__}")
-    source = os.fspath(path_or_xml)
-    if not _is_xml_text(source):
+        raise JaxkinError(
+            f"path_or_xml: expected a path or XML text (str), got {type(path_or_xml).__name__}"
+        )
+    if not isinstance(ee, str):
+        raise JaxkinError(f"ee: expected a body or site name (str), got {type(ee).__name__}")
+    if base is not None and not isinstance(base, str):
+        raise JaxkinError(f"base: expected a body name (str) or None, got {type(base).__name__}")
+    source = os.fsdecode(path_or_xml)
+    if not _is_xml_text(source) and os.path.isfile(source):
         source = os.path.abspath(source)
     model = compile_model(source)
 
     bodies = _names(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody)
     sites = _names(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite)
-    if not isinstance(ee, str):
-        raise JaxkinError(f"ee: expected a body or site name (str), got {type(ee).__name__}")
     tip = np.eye(4)
     if ee in bodies:
         ee_body = bodies.index(ee)
@@ -136,13 +183,15 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
         ee_body = int(model.site_bodyid[sid])
         tip = _transform(_quat_to_mat(model.site_quat[sid]), model.site_pos[sid])
     else:
-        raise JaxkinError(f"ee: no body or site named {ee!r}; bodies: {bodies}; sites: {sites}")
+        raise JaxkinError(
+            f"ee: no body or site named {ee!r}; bodies: {_named(bodies)}; sites: {_named(sites)}"
+        )
     if base is None:
         base_body, base_name = 0, bodies[0]
-    elif isinstance(base, str) and base in bodies:
+    elif base in bodies:
         base_body, base_name = bodies.index(base), base
     else:
-        raise JaxkinError(f"base: no body named {base!r}; bodies: {bodies}")
+        raise JaxkinError(f"base: no body named {base!r}; bodies: {_named(bodies)}")
 
     path = []  # bodies from ee up to (excluding) base
     b = ee_body
@@ -151,7 +200,7 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
             raise JaxkinError(
                 f"base: body {base_name!r} is not an ancestor of ee {ee!r}, so the path between "
                 f"them branches; ancestors of {ee!r}: "
-                f"{[bodies[a] for a in _ancestors(model, ee_body)]}"
+                f"{_named(bodies[a] for a in _ancestors(model, ee_body))}"
             )
         path.append(b)
         b = int(model.body_parentid[b])
@@ -169,8 +218,8 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
                 kind = "free" if jtype == int(mujoco.mjtJoint.mjJNT_FREE) else "ball"
                 raise JaxkinError(
                     f"ee: the path from {base_name!r} to {ee!r} crosses the {kind} joint "
-                    f"{jname!r} of body {bodies[b]!r}; only hinge and slide joints form a "
-                    f"serial chain (choose a base below it)"
+                    f"{jname!r} of body {_body_label(bodies, b)!r}; only hinge and slide "
+                    f"joints form a serial chain (choose a base below it)"
                 )
             anchor = np.asarray(model.jnt_pos[j], dtype=np.float64)
             a_list.append(acc @ _translate(anchor))
@@ -183,7 +232,7 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
                 limits.append(np.array([-np.inf, np.inf]))
             letters.append(kinds[jtype])
             jnames.append(jname)
-            fbodies.append(bodies[b])
+            fbodies.append(_body_label(bodies, b))
     if not letters:
         raise JaxkinError(f"ee: no hinge or slide joint between {base_name!r} and {ee!r}")
     a_list.append(acc @ tip)
@@ -199,7 +248,7 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
         limits=jnp.asarray(np.stack(limits), dt),
         joints="".join(letters),
         joint_names=tuple(jnames),
-        frame_bodies=tuple(fbodies) + (bodies[ee_body],),
+        frame_bodies=tuple(fbodies) + (_body_label(bodies, ee_body),),
         ee=ee,
         base=base_name,
         source=source,
