@@ -13,9 +13,12 @@ non-finite target or length (possible only inside `jit`, where values cannot be
 checked on the host) gives finite zeros-based output with ``valid=False``.
 
 The default ``tol`` is ``100 * machine_eps * (arm size + target distance)``, in the
-dtype of the inputs: validity means "reached up to rounding". Near full reach the
-elbow angle is ill-conditioned (an error of ``eps`` in the distance moves it by about
-``sqrt(eps)``), but the tip position is not, which is what ``valid`` measures.
+dtype of the inputs: validity means "reached up to rounding". At the workspace
+boundary the joint angles are ill-conditioned (an error of ``eps`` in the distance
+moves the elbow by about ``sqrt(eps)``) while the tip is not, so a target within
+``8 eps`` (relative, and at most `tol`) of the boundary is solved as on it: the
+branches then coincide exactly, e.g. [3 pi/4, 0] for unit links and [-sqrt2, sqrt2]
+in float32 too.
 
 The arms, matching chains and branch order:
 
@@ -141,6 +144,12 @@ def _tol(tol, dt, scale):
     return float(tol)
 
 
+def _snap_band(tol, dt, scale):
+    """Distance from the workspace boundary treated as on it: a few roundings, <= tol."""
+    band = 8.0 * float(jnp.finfo(dt).eps) * scale
+    return band if tol is None else jnp.minimum(band, tol)
+
+
 def _check_tol(tol):
     if tol is not None:
         try:
@@ -165,9 +174,13 @@ def _two_link(x, y, l1, l2, tol, extra_scale=0.0):
     ldiff = jnp.abs(l1 - l2)
     # tan^2(theta2 / 2) = ((l1+l2)^2 - r^2) / (r^2 - (l1-l2)^2). Factored, the differences
     # lose no digits near the boundary, and clipping them gives the stretched (theta2 = 0)
-    # or folded (theta2 = pi) closest reach when the target is out of the annulus.
-    n2 = jnp.maximum(lsum - r, 0.0) * (lsum + r)
-    m2 = jnp.maximum(r - ldiff, 0.0) * (r + ldiff)
+    # or folded (theta2 = pi) closest reach when the target is out of the annulus. Within
+    # rounding of the boundary they snap to 0: theta2 there moves by sqrt(rounding), the
+    # tip only by the rounding, and the branches then coincide exactly.
+    band = _snap_band(tol, x.dtype, lsum + r + extra_scale)
+    outer, inner = lsum - r, r - ldiff
+    n2 = jnp.where(outer > band, outer, 0.0) * (lsum + r)
+    m2 = jnp.where(inner > band, inner, 0.0) * (r + ldiff)
     n, m = _safe_sqrt(n2), _safe_sqrt(m2)
     t2 = 2.0 * _safe_atan2(n, m)  # [0, pi]
     theta2 = jnp.stack([t2, _fix_pi(-t2)], -1)
@@ -312,7 +325,10 @@ def _pr_solve(t, a1, lo, hi, *, tol):
     ok = ok & ~jnp.isnan(lo) & ~jnp.isnan(hi)
     ax = jnp.abs(x)
     # l1 cos(theta), clipped to 0 beyond |x| = l1 (the link horizontal, closest reach)
-    lc = _safe_sqrt(jnp.maximum(a1 - ax, 0.0) * (a1 + ax))
+    # (snapped to 0 within rounding of |x| = l1, as for two_link)
+    gap = a1 - ax
+    band = _snap_band(tol, dt, a1 + _safe_norm(x, y))
+    lc = _safe_sqrt(jnp.where(gap > band, gap, 0.0) * (a1 + ax))
     lcb = jnp.stack([lc, -lc], -1)
     xb = jnp.broadcast_to(-x[..., None], lcb.shape)
     theta = _fix_pi(_safe_atan2(xb, lcb))

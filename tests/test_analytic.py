@@ -43,6 +43,11 @@ def assert_valid_reach(chain, sols, valid, target, atol, pose=False):
         assert np.all(ang_err[v] < atol), ang_err[v].max()
 
 
+def assert_wrapped(angles):
+    a = np.asarray(angles, np.float64)
+    assert np.all((a > -np.pi) & (a <= np.pi)), (a.min(), a.max())
+
+
 @pytest.fixture(scope="module")
 def rng():
     return np.random.default_rng(0)
@@ -65,7 +70,12 @@ def test_two_link_round_trip(rng, dtype):
     # branch order: theta2 >= 0 in branch 0, <= 0 in branch 1; angles in (-pi, pi]
     s = np.asarray(sols, np.float64)
     assert np.all(s[:, 0, 1] >= 0) and np.all(s[:, 1, 1] <= 0)
-    assert np.all((s > -np.pi) & (s <= np.pi))
+    assert_wrapped(s)
+    # branch 0 puts the elbow clockwise of the line from the base to the target
+    tn = np.asarray(target, np.float64)
+    elbow = l1 * np.stack([np.cos(s[..., 0]), np.sin(s[..., 0])], -1)
+    cross = tn[:, None, 0] * elbow[..., 1] - tn[:, None, 1] * elbow[..., 0]
+    assert np.all(cross[:, 0] <= 1e-6) and np.all(cross[:, 1] >= -1e-6)
     # the configuration the target came from is one of the branches
     qn = np.asarray(q, np.float64)
     branch = np.where(qn[:, 1] >= 0, 0, 1)
@@ -85,6 +95,7 @@ def test_three_link_round_trip(rng, dtype):
     assert sols.shape == (64, 2, 3) and sols.dtype == dtype
     assert np.all(np.asarray(valid).any(-1))
     assert_valid_reach(chain, sols, valid, np.asarray(pose, np.float64), TOL[dtype], pose=True)
+    assert_wrapped(sols)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
@@ -98,6 +109,7 @@ def test_pr_round_trip(rng, dtype):
     assert sols.shape == (n, 2, 2) and sols.dtype == dtype
     assert np.all(np.asarray(valid).any(-1))
     assert_valid_reach(chain, sols, valid, np.asarray(target), TOL[dtype])
+    assert_wrapped(np.asarray(sols)[..., 1])
     # validity is exactly the slide range for reachable targets (d away from the limits)
     d = np.asarray(sols, np.float64)[..., 0]
     inside = (d >= 0.0) & (d <= 1.0)
@@ -124,6 +136,7 @@ def test_rpr_round_trip(rng, dtype):
     assert_valid_reach(chain, sols, valid, np.asarray(pose, np.float64), TOL[dtype], pose=True)
     # branch 1 (d2 < 0) still reaches the pose; only the slide limit rules it out
     assert_valid_reach(chain, sols, np.ones_like(v), np.asarray(pose, np.float64), TOL[dtype])
+    assert_wrapped(np.asarray(sols)[..., [0, 2]])
     atol = 1e-4 if dtype == jnp.float32 else 1e-9
     assert np.allclose(wrap(np.asarray(sols, np.float64)[:, 0] - q), 0, atol=atol)
     # with the limit lowered, branch 1 becomes valid
@@ -265,6 +278,17 @@ def test_nan_length_under_jit():
     assert np.all(np.isfinite(np.asarray(sols))) and not np.any(np.asarray(valid))
 
 
+def test_tol_decides_reach():
+    # 1e-6 m beyond full reach: out with the default (rounding-level) tolerance, in with 1e-5
+    target = [2.0 + 1e-6, 0.0]
+    _, valid = A.two_link(target, 1.0, 1.0)
+    assert not np.any(np.asarray(valid))
+    sols, valid = A.two_link(target, 1.0, 1.0, tol=1e-5)
+    assert np.all(np.asarray(valid)) and np.allclose(np.asarray(sols), 0.0)
+    _, valid = A.pr([0.5 + 1e-6, 0.5], 0.5, tol=1e-5)
+    assert np.all(np.asarray(valid))
+
+
 # -- the 2R course example ---------------------------------------------------------------------
 
 
@@ -272,9 +296,12 @@ def test_nan_length_under_jit():
 def test_course_example_full_reach(dtype):
     target = jnp.array([-np.sqrt(2), np.sqrt(2)], dtype)
     sols, valid = A.two_link(target, 1.0, 1.0)
-    # theta2 is ill-conditioned at full reach (an error of eps in r moves it by sqrt(eps))
-    atol = 1e-3 if dtype == jnp.float32 else 1e-7
-    assert np.allclose(np.asarray(sols, np.float64), [[3 * np.pi / 4, 0.0]] * 2, atol=atol)
+    # sqrt(2) rounds, so r misses 2 by an ulp; without snapping to the boundary, theta2
+    # would be off by ~sqrt(eps) (7e-4 rad in float32)
+    atol = 1e-6 if dtype == jnp.float32 else 1e-12
+    s = np.asarray(sols, np.float64)
+    assert np.allclose(s, [[3 * np.pi / 4, 0.0]] * 2, atol=atol)
+    assert np.array_equal(s[0], s[1])  # the branches coincide
     assert np.all(np.asarray(valid))
 
 
