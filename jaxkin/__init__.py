@@ -6,6 +6,8 @@ only when used.
 
 from . import analytic as analytic
 from ._errors import JaxkinError as JaxkinError
+from ._ik import IKResult as IKResult
+from ._ik import ik as ik
 from ._kinematics import end_effector as end_effector
 from ._kinematics import fk as fk
 from ._kinematics import jacobian as jacobian
@@ -19,12 +21,14 @@ from ._spatial import SpatialChain as SpatialChain
 __version__ = "0.1.0"
 
 __all__ = [
+    "IKResult",
     "JaxkinError",
     "PlanarChain",
     "SpatialChain",
     "analytic",
     "end_effector",
     "fk",
+    "ik",
     "jacobian",
     "jacobians",
     "joint_torques",

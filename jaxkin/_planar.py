@@ -72,21 +72,28 @@ class PlanarChain:
     def _jacobians(self, q):
         """(..., n+1, 3, n) geometric Jacobians (rows vx, vy, omega) of all frames."""
         x, y, th = _planar_frames(self, q)
-        n = self.dof
-        zero = jnp.zeros_like(x[0])
-        rows = []  # rows[i] is the (..., 3, n) Jacobian of frame i
-        for i in range(n + 1):
-            cols = []
-            for j in range(n):
-                if j > i:  # joint j is downstream of frame i
-                    cols.append((zero, zero, zero))
-                elif self.joints[j] == "R":
-                    # omega = 1 about z; v = z x (p_i - p_j)
-                    cols.append((-(y[i] - y[j]), x[i] - x[j], zero + 1.0))
-                else:
-                    cols.append((jnp.cos(th[j]), jnp.sin(th[j]), zero))
-            rows.append(jnp.stack([jnp.stack(c, -1) for c in zip(*cols, strict=True)], -2))
-        return jnp.stack(rows, -3)
+        return jnp.stack([_frame_jacobian(self, x, y, th, i) for i in range(self.dof + 1)], -3)
+
+    def _ee_pose_jacobian(self, q):
+        """The end-effector pose (..., 3) and its Jacobian (..., 3, n), sharing one fk."""
+        x, y, th = _planar_frames(self, q)
+        pose = jnp.stack([x[-1], y[-1], th[-1]], -1)
+        return pose, _frame_jacobian(self, x, y, th, self.dof)
+
+
+def _frame_jacobian(chain, x, y, th, i):
+    """(..., 3, n) Jacobian of frame i from the kernel's lists of frame coordinates."""
+    zero = jnp.zeros_like(x[0])
+    cols = []
+    for j, kind in enumerate(chain.joints):
+        if j > i:  # joint j is downstream of frame i
+            cols.append((zero, zero, zero))
+        elif kind == "R":
+            # omega = 1 about z; v = z x (p_i - p_j)
+            cols.append((-(y[i] - y[j]), x[i] - x[j], zero + 1.0))
+        else:
+            cols.append((jnp.cos(th[j]), jnp.sin(th[j]), zero))
+    return jnp.stack([jnp.stack(c, -1) for c in zip(*cols, strict=True)], -2)
 
 
 jax.tree_util.register_dataclass(
@@ -194,7 +201,9 @@ def planar(
     joint_masses = vec(joint_masses, "joint_masses", 0.0)
     base = v.as_float(base, "base").astype(dt)
     if base.shape != (3,):
-        raise JaxkinError(f"base: expected a pose [x, y, theta] of shape (3,), got shape {tuple(base.shape)}")
+        raise JaxkinError(
+            f"base: expected a pose [x, y, theta] of shape (3,), got shape {tuple(base.shape)}"
+        )
     v.check_finite(base, "base")
     ee_mass = v.as_float(ee_mass, "ee_mass").astype(dt)
     if ee_mass.shape != ():
@@ -205,7 +214,9 @@ def planar(
     else:
         lim = v.as_float(limits, "limits").astype(dt)
         if lim.shape != (n, 2):
-            raise JaxkinError(f"limits: expected shape ({n}, 2) (lower, upper), got shape {tuple(lim.shape)}")
+            raise JaxkinError(
+                f"limits: expected shape ({n}, 2) (lower, upper), got shape {tuple(lim.shape)}"
+            )
         if not v.is_tracer(lim):
             arr = np.asarray(lim)
             if np.any(np.isnan(arr)) or np.any(arr[:, 0] > arr[:, 1]):

@@ -8,9 +8,9 @@ turns about its unit axis ``axes[k]`` (in that frame) by ``q_k - refs[k]``, a
 slide moves along it by the same amount. This is MuJoCo's ``mj_kinematics``
 restricted to the path from base to end effector.
 
-The kernel keeps 3x3 rotations as nested lists of batch-shaped arrays and
-unrolls the joints, so the compiled code is a chain of fused, batch-major
-elementwise operations (no small matrix products, no scan).
+The kernel unrolls the joints and keeps the (flattened) batch axis last, so
+the compiled code is a short chain of fused elementwise loops over contiguous
+batch-length rows: no small matrix products, no scan (see ``bench/bench_fk.py``).
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ._errors import JaxkinError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,34 +75,25 @@ class SpatialChain:
     def _frames(self, q):
         """(..., n+1, 4, 4) homogeneous poses of all frames."""
         rots, poss = _spatial_frames(self, q)
-        return jnp.stack([_homogeneous(r, p) for r, p in zip(rots, poss, strict=True)], -3)
+        frames = _homogeneous(jnp.stack(rots), jnp.stack(poss))  # (n+1, 4, 4, B)
+        return _batch_first(frames, q.shape[:-1])
 
     def _end_effector(self, q):
         rots, poss = _spatial_frames(self, q)
-        return _homogeneous(rots[-1], poss[-1])
+        return _batch_first(_homogeneous(rots[-1], poss[-1]), q.shape[:-1])
 
     def _jacobians(self, q):
         """(..., n+1, 6, n) geometric Jacobians (rows v, omega; world frame)."""
         rots, poss = _spatial_frames(self, q)
-        n = self.dof
-        zero = jnp.zeros_like(poss[0][0])
-        z = []  # world joint axes: z_j = R_j a_j (a hinge leaves its own axis fixed)
-        for j in range(n):
-            a = [self.axes[..., j, c] for c in range(3)]
-            z.append([sum(rots[j][r][c] * a[c] for c in range(3)) for r in range(3)])
-        frames = []
-        for i in range(n + 1):
-            cols = []
-            for j in range(n):
-                if j > i:
-                    cols.append([zero] * 6)
-                elif self.joints[j] == "R":
-                    d = [poss[i][c] - poss[j][c] for c in range(3)]
-                    cols.append(_cross(z[j], d) + [z[j][c] + zero for c in range(3)])
-                else:
-                    cols.append([z[j][c] + zero for c in range(3)] + [zero] * 3)
-            frames.append(jnp.stack([jnp.stack(row, -1) for row in zip(*cols, strict=True)], -2))
-        return jnp.stack(frames, -3)
+        jac = _geometric_jacobian(self, rots, jnp.stack(poss), poss[: self.dof])
+        return _batch_first(jac, q.shape[:-1])
+
+    def _ee_pose_jacobian(self, q):
+        """The end-effector pose (..., 4, 4) and its Jacobian (..., 6, n), sharing one fk."""
+        rots, poss = _spatial_frames(self, q)
+        jac = _geometric_jacobian(self, rots, poss[-1][None], poss[: self.dof])[0]
+        pose = _homogeneous(rots[-1], poss[-1])
+        return _batch_first(pose, q.shape[:-1]), _batch_first(jac, q.shape[:-1])
 
 
 jax.tree_util.register_dataclass(
@@ -110,73 +103,103 @@ jax.tree_util.register_dataclass(
 )
 
 
-def _entries(m):
-    """A (..., 3, 3) array as a nested list of (...)-shaped entries."""
-    return [[m[..., r, c] for c in range(3)] for r in range(3)]
+def _batch_first(x, batch):
+    """(..., B) with the flat batch last -> (*batch, ...)."""
+    return jnp.moveaxis(x, -1, 0).reshape(batch + x.shape[:-1])
 
 
 def _matmul(a, b):
-    return [[sum(a[r][k] * b[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+    """(3, 3, B) @ (3, 3, B | 1): three broadcast products, no reduction."""
+    return sum(a[:, k][:, None, :] * b[k][None, :, :] for k in range(3))
 
 
 def _matvec(a, x):
-    return [sum(a[r][k] * x[k] for k in range(3)) for r in range(3)]
+    """(3, 3, B) @ (3,) or (3, B) -> (3, B)."""
+    return sum(a[:, k] * x[k] for k in range(3))
 
 
 def _cross(a, b):
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    """Cross product along axis -2: (..., 3, B)."""
+    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+    b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
+    return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -2)
 
 
 def _homogeneous(rot, pos):
-    zero = jnp.zeros_like(pos[0] + rot[0][0])
-    rows = [jnp.stack([rot[r][0], rot[r][1], rot[r][2], pos[r]], -1) for r in range(3)]
-    shape = jnp.broadcast_shapes(*(x.shape for x in rows))
-    rows = [jnp.broadcast_to(x, shape) for x in rows]
-    last = jnp.stack([zero, zero, zero, zero + 1.0], -1)
-    return jnp.stack(rows + [jnp.broadcast_to(last, shape)], -2)
+    """(..., 3, 3, B) and (..., 3, B) -> (..., 4, 4, B)."""
+    top = jnp.concatenate([rot, pos[..., None, :]], -2)  # (..., 3, 4, B)
+    last = jnp.zeros(top.shape[:-3] + (1, 4, top.shape[-1]), top.dtype).at[..., 0, 3, :].set(1.0)
+    return jnp.concatenate([top, last], -3)
+
+
+def _geometric_jacobian(chain, rots, points, joint_pos):
+    """Jacobians (frames, 6, n, B) of the points (frames, 3, B) moved by all joints.
+
+    A hinge j adds (z_j x (p - p_j), z_j), a slide (z_j, 0), for joints upstream of
+    the point only: with world axis z_j = R_j a_j (a hinge leaves its own axis fixed).
+    """
+    n = chain.dof
+    z = jnp.stack([_matvec(rots[j], chain.axes[j]) for j in range(n)])  # (n, 3, B)
+    pj = jnp.stack(joint_pos)  # (n, 3, B)
+    f = points.shape[0]
+    d = points[:, None] - pj[None]  # (f, n, 3, B)
+    zb = jnp.broadcast_to(z[None], d.shape)
+    hinge = np.asarray(chain.revolute)[None, :, None, None]
+    # frame i < n is moved by joints 0..i; the end effector (last) by all of them
+    first = chain.dof + 1 - f
+    mask = (np.arange(n)[None, :] <= np.arange(first, first + f)[:, None])[:, :, None, None]
+    lin = jnp.where(mask, jnp.where(hinge, _cross(zb, d), zb), 0.0)
+    ang = jnp.where(mask & hinge, zb, 0.0)
+    return jnp.moveaxis(jnp.concatenate([lin, ang], -2), 1, -2)  # (f, 6, n, B)
 
 
 def _spatial_frames(chain: SpatialChain, q):
-    """Lists of n+1 rotations (nested 3x3 lists) and positions (3-lists) of (...)-shaped arrays."""
+    """Rotations (3, 3, B) and positions (3, B) of the n+1 frames, batch axis last.
+
+    The batch axis is last so that every slice the kernel takes is contiguous and
+    every operation is a fused elementwise loop over the batch; 3x3 products are
+    written as three broadcast products rather than small matrix multiplications,
+    which XLA's CPU backend runs slowly when batched.
+    """
+    if chain.A_rot.ndim != 3:
+        raise JaxkinError(
+            "chain: a stacked batch of spatial chains is not supported directly; "
+            "map over the chains with jax.vmap"
+        )
+    n = chain.dof
     dt = jnp.result_type(q, chain.A_pos)
-    q = q.astype(dt)
+    qt = q.astype(dt).reshape((-1, n)).T  # (n, B)
+    a_rot = chain.A_rot.astype(dt)
+    a_pos = chain.A_pos.astype(dt)
+    axes = chain.axes.astype(dt)
+    refs = chain.refs.astype(dt)
+    size = qt.shape[1]
     rots, poss = [], []
     rot = pos = None
     for k, kind in enumerate(chain.joints):
-        a_rot = _entries(chain.A_rot[..., k, :, :].astype(dt))
-        a_pos = [chain.A_pos[..., k, c].astype(dt) for c in range(3)]
-        axis = [chain.axes[..., k, c].astype(dt) for c in range(3)]
-        theta = q[..., k] - chain.refs[..., k].astype(dt)
+        theta = qt[k] - refs[k]
         if kind == "R":
-            # A R(axis, theta) = C1 + C0 cos(theta) + C2 sin(theta)   (Rodrigues)
+            # A R(axis, theta) = C1 + (A - C1) cos(theta) + C2 sin(theta)   (Rodrigues)
+            x, y, z = axes[k]
+            skew = jnp.stack(
+                [jnp.stack([0 * x, -z, y]), jnp.stack([z, 0 * x, -x]), jnp.stack([-y, x, 0 * x])]
+            )
+            c1 = a_rot[k] @ jnp.outer(axes[k], axes[k])
+            c2 = a_rot[k] @ skew
             c, s = jnp.cos(theta), jnp.sin(theta)
-            aat = [[axis[r] * axis[col] for col in range(3)] for r in range(3)]
-            skew = [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]
-            c1 = _matmul(a_rot, aat)
-            c2 = _matmul(a_rot, skew)
-            local = [
-                [c1[r][col] + (a_rot[r][col] - c1[r][col]) * c + c2[r][col] * s for col in range(3)]
-                for r in range(3)
-            ]
+            local = c1[..., None] + (a_rot[k] - c1)[..., None] * c + c2[..., None] * s
         else:
-            local = a_rot
+            local = jnp.broadcast_to(a_rot[k][..., None], (3, 3, size))
         if rot is None:
-            pos_k = a_pos
-            rot_k = local
+            pos = jnp.broadcast_to(a_pos[k][:, None], (3, size))
+            rot = local
         else:
-            pos_k = [p + d for p, d in zip(pos, _matvec(rot, a_pos), strict=True)]
-            rot_k = _matmul(rot, local)
+            pos = pos + _matvec(rot, a_pos[k])
+            rot = _matmul(rot, local)
         if kind == "P":
-            pos_k = [p + d * theta for p, d in zip(pos_k, _matvec(rot_k, axis), strict=True)]
-        rot, pos = rot_k, pos_k
+            pos = pos + _matvec(rot, axes[k]) * theta
         rots.append(rot)
         poss.append(pos)
-    a_rot = _entries(chain.A_rot[..., -1, :, :].astype(dt))
-    a_pos = [chain.A_pos[..., -1, c].astype(dt) for c in range(3)]
-    poss.append([p + d for p, d in zip(pos, _matvec(rot, a_pos), strict=True)])
-    rots.append(_matmul(rot, a_rot))
-    # give every entry the full batch shape
-    shape = jnp.broadcast_shapes(q.shape[:-1], chain.A_pos.shape[:-2])
-    rots = [[[jnp.broadcast_to(x, shape) for x in row] for row in r] for r in rots]
-    poss = [[jnp.broadcast_to(x, shape) for x in p] for p in poss]
+    poss.append(pos + _matvec(rot, a_pos[n]))
+    rots.append(_matmul(rot, a_rot[n][..., None]))
     return rots, poss

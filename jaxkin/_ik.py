@@ -1,0 +1,447 @@
+"""Numerical inverse kinematics: gradient descent (as taught) and Levenberg-Marquardt.
+
+One kernel solves one target from one sequence of seeds; `vmap` batches it and
+`jit` compiles the whole batch into one computation. Every element runs its own
+`while_loop` state: it stops iterating (its state freezes) as soon as it
+converges, and moves on to its next random seed when an attempt stalls, so
+restarts cost nothing for targets solved by the first seed. Under `vmap` the
+loop runs until the slowest element is done (lanes execute in lockstep on SIMD
+units and GPUs); converged lanes are frozen, not recomputed into the answer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _validate as v
+from ._errors import JaxkinError
+from ._kinematics import _check_chain
+from ._linalg import spd_solve
+from ._so3 import log as so3_log
+
+METHODS = ("lm", "gd")
+
+
+@dataclasses.dataclass(frozen=True)
+class IKResult:
+    """The outcome of `jk.ik` (a pytree), batch shape (...) of the targets.
+
+    Attributes:
+        q: (..., n) the solution, or the closest configuration found.
+        success: (...) bool: errors under `tol` and, with `limits=True`, joints within
+            their limits; computed from the final errors, never claimed by the solver.
+        pos_error: (...) meters, |target position - end-effector position|.
+        rot_error: (...) radians, the angle between target and end-effector
+            orientation (0 for position targets).
+        iterations: (...) int, iterations used (all seeds together).
+    """
+
+    q: jax.Array
+    success: jax.Array
+    pos_error: jax.Array
+    rot_error: jax.Array
+    iterations: jax.Array
+
+
+jax.tree_util.register_dataclass(
+    IKResult, data_fields=["q", "success", "pos_error", "rot_error", "iterations"], meta_fields=[]
+)
+
+
+# -- targets and residuals ---------------------------------------------------------------
+
+
+def _target_kind(chain, target) -> tuple[str, int]:
+    """("position" | "pose", number of trailing target axes)."""
+    if chain.planar:
+        v.check_last_dim(
+            target, "target", (2, 3), "(a planar position (x, y) or pose (x, y, theta))"
+        )
+        return ("position" if target.shape[-1] == 2 else "pose"), 1
+    if target.ndim >= 2 and target.shape[-2:] == (4, 4):
+        return "pose", 2
+    if target.ndim >= 1 and target.shape[-1] == 3:
+        return "position", 1
+    raise JaxkinError(
+        "target: expected shape (..., 3) (a position) or (..., 4, 4) (a homogeneous pose) "
+        f"for a spatial chain, got shape {tuple(target.shape)}"
+    )
+
+
+def _wrap(angle):
+    return jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
+
+
+def residual(chain, kind: str, target, q):
+    """The error e = target - f(q) and its Jacobian J, with e(q + dq) ~ e(q) - J dq.
+
+    Batched over leading axes. Planar pose errors wrap the angle to (-pi, pi]; spatial
+    pose errors use the rotation vector log(R_target R^T) (world frame).
+    Returns e (..., m) and J (..., m, n), m = 2 | 3 (planar) or 3 | 6 (spatial).
+    """
+    pose, jac = chain._ee_pose_jacobian(q)
+    if chain.planar:
+        pos_err = target[..., :2] - pose[..., :2]
+        if kind == "position":
+            return pos_err, jac[..., :2, :]
+        ang = _wrap(target[..., 2] - pose[..., 2])
+        return jnp.concatenate([pos_err, ang[..., None]], -1), jac
+    if kind == "position":
+        return target - pose[..., :3, 3], jac[..., :3, :]
+    pos_err = target[..., :3, 3] - pose[..., :3, 3]
+    rot_err = so3_log(target[..., :3, :3] @ jnp.swapaxes(pose[..., :3, :3], -1, -2))
+    return jnp.concatenate([pos_err, rot_err], -1), jac
+
+
+def _split_errors(chain, kind, e):
+    """(pos_error, rot_error) norms of a residual."""
+    npos = 2 if chain.planar else 3
+    pos = jnp.sqrt(jnp.sum(e[..., :npos] ** 2, -1))
+    if kind == "position":
+        return pos, jnp.zeros_like(pos)
+    rot = jnp.sqrt(jnp.sum(e[..., npos:] ** 2, -1))
+    return pos, rot
+
+
+# -- seeds and limits --------------------------------------------------------------------
+
+
+def _seed_box(chain):
+    """Finite (lower, upper) bounds to draw random seeds from: the limits where finite,
+    else [-pi, pi] for revolute joints and [-reach, reach] for prismatic ones."""
+    lim = chain.limits
+    reach = _reach(chain)
+    span = jnp.where(jnp.asarray(chain.revolute), jnp.pi, reach).astype(lim.dtype)
+    lo = jnp.where(jnp.isfinite(lim[:, 0]), lim[:, 0], jnp.maximum(-span, lim[:, 1] - 2 * span))
+    hi = jnp.where(jnp.isfinite(lim[:, 1]), lim[:, 1], jnp.minimum(span, lim[:, 0] + 2 * span))
+    return lo, hi
+
+
+def _reach(chain):
+    if chain.planar:
+        return jnp.maximum(jnp.sum(chain.link_lengths), 1.0)
+    return jnp.maximum(jnp.sum(jnp.linalg.norm(chain.A_pos, axis=-1)), 1.0)
+
+
+def default_q0(chain):
+    """(n,) the middle of the limits where both are finite, else 0 clipped into them."""
+    lim = chain.limits
+    both = jnp.isfinite(lim[:, 0]) & jnp.isfinite(lim[:, 1])
+    mid = jnp.where(both, 0.5 * (lim[:, 0] + lim[:, 1]), 0.0)
+    return jnp.clip(mid, lim[:, 0], lim[:, 1])
+
+
+# -- the solver kernel (one target) ------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _Options:
+    method: str
+    kind: str
+    restarts: int
+    limits: bool
+    fixed_step: bool
+
+
+def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step):
+    """Solve a flat batch: target (B, ...), q0 (B, n), keys (B,).
+
+    Returns (q (B, n), pos_error (B,), rot_error (B,), iterations (B,)).
+    """
+    n = chain.dof
+    dt = q0.dtype
+    lo, hi = chain.limits[:, 0].astype(dt), chain.limits[:, 1].astype(dt)
+    if opts.restarts:
+        box_lo, box_hi = (b.astype(dt) for b in _seed_box(chain))
+        draw = lambda k: jax.random.uniform(k, (opts.restarts, n), dt, box_lo, box_hi)  # noqa: E731
+        seeds = jnp.concatenate([q0[:, None], jax.vmap(draw)(keys)], 1)  # (B, K+1, n)
+    else:
+        seeds = q0[:, None]
+    project = (lambda q: jnp.clip(q, lo, hi)) if opts.limits else (lambda q: q)
+    eps = jnp.finfo(dt).eps
+
+    def evaluate(q, target):
+        e, jac = residual(chain, opts.kind, target, q)
+        e, jac = e.astype(dt), jac.astype(dt)
+        return e, jac, jnp.sum(e * e, -1)
+
+    def converged(e):
+        pos, rot = _split_errors(chain, opts.kind, e)
+        return (pos <= tol_pos) & (rot <= tol_rot)
+
+    def first_lam(jac):
+        if opts.method == "lm":  # damping, relative to the mean eigenvalue of J J^T
+            return jnp.full(jac.shape[:1], 1e-2, dt)
+        # the gradient step; 1 / (2 |J|_F^2) <= 1 / (2 sigma_max^2) is safe at the start
+        return 0.5 / (jnp.sum(jac * jac, (-2, -1)) + eps)
+
+    def lm_step(jac, e, lam):
+        # damped Gauss-Newton in task space: dq = J^T (J J^T + lam s I)^-1 e, equal to
+        # (J^T J + lam s I)^-1 J^T e; m <= 6, so the solve is tiny and unrolled
+        jjt = jac @ jnp.swapaxes(jac, -1, -2)
+        m = jjt.shape[-1]
+        scale = jnp.trace(jjt, axis1=-2, axis2=-1) / m + eps
+        a = jjt + (lam * scale)[:, None, None] * jnp.eye(m, dtype=dt)
+        return jnp.einsum("bmn,bm->bn", jac, spd_solve(a, e))
+
+    def propose(s):
+        e, jac, q = s["e"], s["jac"], s["q"]
+        if opts.method == "lm":
+            dq = lm_step(jac, e, s["lam"])
+            if opts.limits:
+                # active set: joints at a limit that the step pushes outwards are held
+                # there and the others solve for the rest (plain clipping stalls there)
+                held = ((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))
+                free = lm_step(jnp.where(held[:, None, :], 0.0, jac), e, s["lam"])
+                dq = jnp.where(held, 0.0, free)
+            return dq
+        # gradient descent on h = |e|^2: grad h = -2 J^T e; q <- q - alpha grad h
+        grad = -2.0 * jnp.einsum("bmn,bm->bn", jac, e)
+        return -(step if opts.fixed_step else s["lam"])[..., None] * grad
+
+    def attempt_over(s):
+        return s["stuck"] | (s["it_seed"] >= max_iters)
+
+    q = project(q0)
+    e, jac, h = evaluate(q, target)
+    size = q.shape[0]
+    zeros = jnp.zeros(size, jnp.int32)
+    state = dict(
+        q=q, e=e, jac=jac, h=h, lam=first_lam(jac), stuck=jnp.zeros(size, bool), it=zeros,
+        it_seed=zeros, seed=zeros, best_q=q, best_h=jnp.where(jnp.isnan(h), jnp.inf, h),
+        best_e=e, done=converged(e), target=target, seeds=seeds,
+    )  # fmt: skip
+    budget = max_iters * (opts.restarts + 1)
+
+    def body(s):
+        reseed = attempt_over(s) & (s["seed"] < opts.restarts)
+        nxt = jnp.minimum(s["seed"] + 1, opts.restarts)
+        fresh = jnp.take_along_axis(s["seeds"], nxt[:, None, None], 1)[:, 0]
+        q_try = project(jnp.where(reseed[:, None], fresh, s["q"] + propose(s)))
+        e_try, jac_try, h_try = evaluate(q_try, s["target"])
+        if opts.fixed_step:
+            better = jnp.isfinite(h_try)  # the course's loop takes every step
+        else:
+            better = h_try < s["h"]  # False for NaN
+        accept = reseed | better
+        if opts.method == "lm":
+            lam = jnp.where(accept, jnp.maximum(s["lam"] * 0.3, 1e-9), s["lam"] * 4.0)
+            stuck = lam > 1e10  # no damping lowers the cost: a local minimum
+        else:
+            # Barzilai-Borwein step sizes (s's / s'y), halved after a step that fails to
+            # lower the cost: plain gradient steps that adapt to ill-conditioning
+            ds = q_try - s["q"]
+            dg = 2.0 * (
+                jnp.einsum("bmn,bm->bn", jac_try, e_try)
+                - jnp.einsum("bmn,bm->bn", s["jac"], s["e"])
+            )
+            sy = -jnp.sum(ds * dg, -1)
+            bb = jnp.sum(ds * ds, -1) / jnp.where(sy > 0, sy, 1.0)
+            lam = jnp.where(
+                accept, jnp.minimum(jnp.where(sy > 0, bb, 2 * s["lam"]), 1e6), s["lam"] * 0.5
+            )
+            stuck = lam < 1e-12
+        # no significant progress ends the attempt too
+        flat = accept & (jnp.abs(s["h"] - h_try) <= 1e-12 * s["h"])
+        new = dict(
+            q=_where(accept, q_try, s["q"]),
+            e=_where(accept, e_try, s["e"]),
+            jac=_where(accept, jac_try, s["jac"]),
+            h=_where(accept, h_try, s["h"]),
+            lam=jnp.where(reseed, first_lam(jac_try), lam),
+            stuck=~reseed & (stuck | flat),
+            it=s["it"] + 1,
+            it_seed=jnp.where(reseed, 0, s["it_seed"] + 1),
+            seed=jnp.where(reseed, nxt, s["seed"]),
+        )
+        improved = new["h"] < s["best_h"]
+        new["best_q"] = jnp.where(improved[:, None], new["q"], s["best_q"])
+        new["best_h"] = jnp.where(improved, new["h"], s["best_h"])
+        new["best_e"] = jnp.where(improved[:, None], new["e"], s["best_e"])
+        last = (new["seed"] >= opts.restarts) & attempt_over(new)
+        new["done"] = converged(new["e"]) | last | (new["it"] >= budget)
+        # finished and paused lanes keep their state
+        active = ~s["done"] & (s["it"] < s["it_cap"])
+        new["target"], new["seeds"], new["it_cap"] = s["target"], s["seeds"], s["it_cap"]
+        return {k: _where(active, x, s[k]) for k, x in new.items()}
+
+    def run(s, it_cap):
+        s = dict(s, it_cap=jnp.broadcast_to(jnp.asarray(it_cap, jnp.int32), s["it"].shape))
+        return jax.lax.while_loop(lambda s: ~jnp.all(s["done"] | (s["it"] >= s["it_cap"])), body, s)
+
+    s = run(state, budget)
+    ok = converged(s["e"])
+    q = jnp.where(ok[:, None], s["q"], s["best_q"])
+    e = jnp.where(ok[:, None], s["e"], s["best_e"])
+    pos, rot = _split_errors(chain, opts.kind, e)
+    return q, pos, rot, s["it"]
+
+
+def _where(mask, new, old):
+    """Per batch element: `new` where `mask` (B,), else `old` (B, ...)."""
+    return jnp.where(mask.reshape(mask.shape + (1,) * (new.ndim - 1)), new, old)
+
+
+@partial(jax.jit, static_argnames=("opts", "chunk_size"))
+def _solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size):
+    solve = partial(
+        _solve, opts, chain, tol_pos=tol_pos, tol_rot=tol_rot, max_iters=max_iters, step=step
+    )
+    size = q0.shape[0]
+    if chunk_size is None or chunk_size >= size:
+        return solve(target, q0, keys)
+    # chunks of bounded memory, one after the other; pad the last chunk by repeating
+    # the final element and drop the padding afterwards
+    chunks = -(-size // chunk_size)
+    pad = chunks * chunk_size - size
+
+    def split(x):
+        x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) if pad else x
+        return x.reshape((chunks, chunk_size) + x.shape[1:])
+
+    out = jax.lax.map(lambda a: solve(*a), (split(target), split(q0), split(keys)))
+    return tuple(x.reshape((chunks * chunk_size,) + x.shape[2:])[:size] for x in out)
+
+
+# -- the public function -----------------------------------------------------------------
+
+
+def _default_tol(method: str, dtype) -> float:
+    if method == "gd":
+        return 1e-3
+    return 1e-6 if np.dtype(dtype) == np.float64 else 1e-4
+
+
+def _parse_tol(tol, method, dtype):
+    if tol is None:
+        t = _default_tol(method, dtype)
+        return t, t
+    arr = np.asarray(tol, dtype=float) if not v.is_tracer(tol) else None
+    if (
+        arr is None
+        or arr.shape not in ((), (2,))
+        or not np.all(arr > 0)
+        or not np.all(np.isfinite(arr))
+    ):
+        raise JaxkinError(
+            f"tol: expected a positive number or a pair (position m, rotation rad), got {tol!r}"
+        )
+    return (float(arr), float(arr)) if arr.shape == () else (float(arr[0]), float(arr[1]))
+
+
+def _positive_int(x, name, minimum=1):
+    if isinstance(x, bool) or not isinstance(x, int | np.integer) or x < minimum:
+        raise JaxkinError(f"{name}: expected an integer >= {minimum}, got {x!r}")
+    return int(x)
+
+
+def ik(
+    chain,
+    target,
+    q0=None,
+    *,
+    method="lm",
+    restarts=0,
+    key=None,
+    tol=None,
+    max_iters=None,
+    step=None,
+    limits=True,
+    chunk_size=None,
+) -> IKResult:
+    """Inverse kinematics of the end effector, batched over targets.
+
+    **Arguments:**
+
+    - `chain`: a chain from `jk.planar` or `jk.load`.
+    - `target`: planar (..., 2) position or (..., 3) pose [x, y, theta]; spatial (..., 3)
+      position or (..., 4, 4) pose, in the base frame (m, rad).
+    - `q0`: (..., n) initial guesses, broadcast against the target's batch; default the
+      middle of the limits, or zeros.
+    - `method`: ``"lm"`` (Levenberg-Marquardt: damped Gauss-Newton, adaptive damping)
+      or ``"gd"`` (gradient descent on h = |e|^2, the method courses teach).
+    - `restarts`: K random seeds per target drawn from `key` within the limits (within
+      [-pi, pi] for unlimited revolute joints), tried in turn after `q0` whenever an
+      attempt stalls; the best configuration is kept.
+    - `key`: a `jax.random` key for the seeds; default `jax.random.key(0)`. Seeds depend
+      on the key and the target's position in the batch only.
+    - `tol`: the success threshold, a number or a pair (position m, rotation rad);
+      default 1e-6 (float64) or 1e-4 (float32) for "lm" and 1e-3 for "gd". Each
+      element stops iterating once its errors are under `tol`.
+    - `max_iters`: iterations per seed; default 100 ("lm") or 2000 ("gd").
+    - `step`: the gradient-descent step size alpha; default adaptive (a safe first step
+      1 / (2 |J|_F^2), grown by 1.2 after a step that lowers the cost and halved after
+      one that does not). With a fixed `step`, every step is taken, as in the course.
+    - `limits`: keep joints within `chain.limits` (steps are projected onto them) and
+      count a solution outside them as a failure.
+    - `chunk_size`: solve C targets at a time (bounded memory, same results).
+
+    **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
+    `pos_error` (m), `rot_error` (rad) and `iterations`. An unreachable target gives the
+    closest configuration found with `success=False`; a NaN or inf target gives
+    `success=False` and finite `q`.
+    """
+    _check_chain(chain)
+    if method not in METHODS:
+        raise JaxkinError(f"method: expected one of {METHODS}, got {method!r}")
+    target = v.as_float(target, "target")
+    kind, tail = _target_kind(chain, target)
+    batch = target.shape[: target.ndim - tail]
+    if q0 is None:
+        q0 = default_q0(chain)
+    q0 = v.joint_config(chain, q0, "q0")
+    batch = _broadcast(batch, q0.shape[:-1])
+    restarts = _positive_int(restarts, "restarts", minimum=0)
+    if max_iters is None:
+        max_iters = 100 if method == "lm" else 2000
+    max_iters = _positive_int(max_iters, "max_iters")
+    if chunk_size is not None:
+        chunk_size = _positive_int(chunk_size, "chunk_size")
+    dt = jnp.result_type(target, q0, chain.limits)
+    tol_pos, tol_rot = _parse_tol(tol, method, dt)
+    fixed_step = step is not None
+    if fixed_step:
+        if v.is_tracer(step) or not np.isfinite(step) or not step > 0:
+            raise JaxkinError(f"step: expected a positive finite step size, got {step!r}")
+        if method != "gd":
+            raise JaxkinError("step: only method='gd' takes a step size")
+    if key is None:
+        key = jax.random.key(0)
+    opts = _Options(method, kind, restarts, bool(limits), fixed_step)
+
+    size = int(np.prod(batch, dtype=np.int64))
+    flat_t = jnp.broadcast_to(target, batch + target.shape[target.ndim - tail :]).astype(dt)
+    flat_t = flat_t.reshape((size,) + target.shape[target.ndim - tail :])
+    flat_q = jnp.broadcast_to(q0, batch + (chain.dof,)).astype(dt).reshape((size, chain.dof))
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(size))
+    q, pos, rot, its = _solve_batch(
+        opts, chain, flat_t, flat_q, keys,
+        jnp.asarray(tol_pos, dt), jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
+        jnp.asarray(step if fixed_step else 0.0, dt), chunk_size,
+    )  # fmt: skip
+    success = (pos <= tol_pos) & (rot <= tol_rot)
+    if limits:
+        lim = chain.limits.astype(dt)
+        success = success & jnp.all((q >= lim[:, 0]) & (q <= lim[:, 1]), -1)
+    q = q.reshape(batch + (chain.dof,))
+    return IKResult(
+        q=q,
+        success=success.reshape(batch),
+        pos_error=pos.reshape(batch),
+        rot_error=rot.reshape(batch),
+        iterations=its.reshape(batch),
+    )
+
+
+def _broadcast(a, b):
+    try:
+        return jnp.broadcast_shapes(a, b)
+    except ValueError:
+        raise JaxkinError(
+            f"q0: batch shape {b} does not broadcast against the target's batch shape {a}"
+        ) from None
