@@ -64,7 +64,8 @@ def test_two_link_round_trip(rng, dtype):
     target = END_EFFECTOR(chain, q)[..., :2]
     sols, valid = A.two_link(target, l1, l2)
     assert sols.shape == (64, 2, 2) and valid.shape == (64, 2)
-    assert sols.dtype == dtype
+    # Python-float lengths adopt the target's dtype
+    assert sols.dtype == dtype and valid.dtype == jnp.bool_
     assert np.all(np.asarray(valid).any(-1))
     assert_valid_reach(chain, sols, valid, np.asarray(target), TOL[dtype])
     # branch order: theta2 >= 0 in branch 0, <= 0 in branch 1; angles in (-pi, pi]
@@ -357,18 +358,6 @@ def test_jit_and_vmap_equal_eager(rng):
         assert np.array_equal(np.asarray(eager[1]), np.asarray(jv)), fn.__name__
         assert np.allclose(np.asarray(vs), np.asarray(eager[0][0]), atol=1e-12), fn.__name__
         assert np.array_equal(np.asarray(vv), np.asarray(eager[1][0])), fn.__name__
-
-
-def test_float32_stays_float32():
-    t2 = jnp.array([0.5, 0.5], jnp.float32)
-    t3 = jnp.array([0.5, 0.5, 0.1], jnp.float32)
-    for sols, valid in (
-        A.two_link(t2, 1.0, 1.0),
-        A.three_link(t3, 1.0, 1.0, 0.2),
-        A.pr(t2, 0.5),
-        A.rpr(t3, 0.2),
-    ):
-        assert sols.dtype == jnp.float32 and valid.dtype == jnp.bool_
 
 
 def test_grad_is_inverse_jacobian(rng):
