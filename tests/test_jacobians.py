@@ -272,7 +272,8 @@ def test_jacfwd_equals_jacrev_of_fk(arm5, arm5_qs):
         # two small compiles cost less than one of both (or than eager reverse mode)
         fwd = jax.jit(jax.jacfwd(jk.fk, argnums=1))(chain, q)
         rev = jax.jit(jax.jacrev(jk.fk, argnums=1))(chain, q)
-        assert fwd.shape == fk(chain, q[None])[0].shape + (chain.dof,)
+        pose = (3,) if chain.planar else (4, 4)
+        assert fwd.shape == (chain.dof + 1, *pose, chain.dof)
         np.testing.assert_allclose(np.asarray(fwd), np.asarray(rev), atol=1e-14, rtol=0)
         assert np.abs(np.asarray(fwd)).max() > 0.1
 
