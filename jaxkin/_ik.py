@@ -207,28 +207,54 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     def attempt_over(s):
         return s["stuck"] | (s["it_seed"] >= max_iters)
 
-    q = project(q0)
-    e, jac, h = evaluate(q, target)
-    size = q.shape[0]
-    zeros = jnp.zeros(size, jnp.int32)
-    state = dict(
-        q=q, e=e, jac=jac, h=h, lam=first_lam(jac), stuck=jnp.zeros(size, bool), it=zeros,
-        it_seed=zeros, seed=zeros, best_q=q, best_h=jnp.where(jnp.isnan(h), jnp.inf, h),
-        best_e=e, done=converged(e), target=target, seeds=seeds,
-    )  # fmt: skip
+    # A work queue: `lanes` slots iterate in lockstep; a slot whose target is finished
+    # (converged, or out of seeds) writes its answer and takes the next target. A
+    # batch then costs about its total work, not lanes x the slowest element's work.
+    size = q0.shape[0]
+    lanes = _lane_count(size)
     budget = max_iters * (opts.restarts + 1)
+    idx = jnp.arange(lanes)
+    q = project(q0[:lanes])
+    e, jac, h = evaluate(q, target[:lanes])
+    zeros = jnp.zeros(lanes, jnp.int32)
+    state = dict(
+        idx=idx, q=q, e=e, jac=jac, h=h, lam=first_lam(jac), stuck=jnp.zeros(lanes, bool),
+        it=zeros, it_seed=zeros, seed=zeros, best_q=q,
+        best_h=jnp.where(jnp.isnan(h), jnp.inf, h), best_e=e, next=jnp.int32(lanes),
+        out_q=jnp.zeros_like(q0), out_e=jnp.zeros((size,) + e.shape[1:], dt),
+        out_it=jnp.zeros(size, jnp.int32),
+    )  # fmt: skip
+
+    def finished(s):
+        last = (s["seed"] >= opts.restarts) & attempt_over(s)
+        return (s["idx"] < size) & (converged(s["e"]) | last | (s["it"] >= budget))
 
     def body(s):
-        reseed = attempt_over(s) & (s["seed"] < opts.restarts)
-        nxt = jnp.minimum(s["seed"] + 1, opts.restarts)
-        fresh = jnp.take_along_axis(s["seeds"], nxt[:, None, None], 1)[:, 0]
-        q_try = project(jnp.where(reseed[:, None], fresh, s["q"] + propose(s)))
-        e_try, jac_try, h_try = evaluate(q_try, s["target"])
+        # 1. slots whose target is finished store the answer and take the next target
+        fin = finished(s)
+        ok = converged(s["e"])
+        slot = jnp.where(fin, s["idx"], size)  # out of range: dropped
+        out_q = s["out_q"].at[slot].set(_where(ok, s["q"], s["best_q"]), mode="drop")
+        out_e = s["out_e"].at[slot].set(_where(ok, s["e"], s["best_e"]), mode="drop")
+        out_it = s["out_it"].at[slot].set(s["it"], mode="drop")
+        nxt = s["next"] + jnp.cumsum(fin) - 1
+        idx = jnp.where(fin, jnp.minimum(nxt, size), s["idx"])
+        refill = fin & (idx < size)
+        # 2. slots whose attempt stalled move on to their next seed
+        reseed = ~fin & attempt_over(s) & (s["seed"] < opts.restarts)
+        seed = jnp.where(refill, 0, jnp.where(reseed, s["seed"] + 1, s["seed"]))
+        fresh = refill | reseed
+        safe = jnp.minimum(idx, size - 1)
+        tgt = target[safe]
+        q_new = seeds[safe, seed]
+        # 3. everyone else takes a step; one evaluation serves both cases
+        q_try = project(jnp.where(fresh[:, None], q_new, s["q"] + propose(s)))
+        e_try, jac_try, h_try = evaluate(q_try, tgt)
         if opts.fixed_step:
             better = jnp.isfinite(h_try)  # the course's loop takes every step
         else:
             better = h_try < s["h"]  # False for NaN
-        accept = reseed | better
+        accept = fresh | better
         if opts.method == "lm":
             lam = jnp.where(accept, jnp.maximum(s["lam"] * 0.3, 1e-9), s["lam"] * 4.0)
             stuck = lam > 1e10  # no damping lowers the cost: a local minimum
@@ -248,38 +274,45 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
             stuck = lam < 1e-12
         # no significant progress ends the attempt too
         flat = accept & (jnp.abs(s["h"] - h_try) <= 1e-12 * s["h"])
-        new = dict(
-            q=_where(accept, q_try, s["q"]),
-            e=_where(accept, e_try, s["e"]),
+        q = _where(accept, q_try, s["q"])
+        e = _where(accept, e_try, s["e"])
+        h = jnp.where(accept, h_try, s["h"])
+        best_h = jnp.where(refill, jnp.inf, s["best_h"])
+        improved = h < best_h  # False for NaN
+        return dict(
+            idx=idx,
+            q=q,
+            e=e,
             jac=_where(accept, jac_try, s["jac"]),
-            h=_where(accept, h_try, s["h"]),
-            lam=jnp.where(reseed, first_lam(jac_try), lam),
-            stuck=~reseed & (stuck | flat),
-            it=s["it"] + 1,
-            it_seed=jnp.where(reseed, 0, s["it_seed"] + 1),
-            seed=jnp.where(reseed, nxt, s["seed"]),
+            h=h,
+            lam=jnp.where(fresh, first_lam(jac_try), lam),
+            stuck=~fresh & (stuck | flat),
+            it=jnp.where(refill, 0, s["it"]) + 1,
+            it_seed=jnp.where(fresh, 0, s["it_seed"] + 1),
+            seed=seed,
+            best_q=_where(improved, q, _where(refill, q, s["best_q"])),
+            best_h=jnp.where(improved, h, best_h),
+            best_e=_where(improved, e, _where(refill, e, s["best_e"])),
+            next=s["next"] + jnp.sum(fin, dtype=jnp.int32),
+            out_q=out_q,
+            out_e=out_e,
+            out_it=out_it,
         )
-        improved = new["h"] < s["best_h"]
-        new["best_q"] = jnp.where(improved[:, None], new["q"], s["best_q"])
-        new["best_h"] = jnp.where(improved, new["h"], s["best_h"])
-        new["best_e"] = jnp.where(improved[:, None], new["e"], s["best_e"])
-        last = (new["seed"] >= opts.restarts) & attempt_over(new)
-        new["done"] = converged(new["e"]) | last | (new["it"] >= budget)
-        # finished and paused lanes keep their state
-        active = ~s["done"] & (s["it"] < s["it_cap"])
-        new["target"], new["seeds"], new["it_cap"] = s["target"], s["seeds"], s["it_cap"]
-        return {k: _where(active, x, s[k]) for k, x in new.items()}
 
-    def run(s, it_cap):
-        s = dict(s, it_cap=jnp.broadcast_to(jnp.asarray(it_cap, jnp.int32), s["it"].shape))
-        return jax.lax.while_loop(lambda s: ~jnp.all(s["done"] | (s["it"] >= s["it_cap"])), body, s)
+    def busy(s):
+        return jnp.any(s["idx"] < size)
 
-    s = run(state, budget)
-    ok = converged(s["e"])
-    q = jnp.where(ok[:, None], s["q"], s["best_q"])
-    e = jnp.where(ok[:, None], s["e"], s["best_e"])
-    pos, rot = _split_errors(chain, opts.kind, e)
-    return q, pos, rot, s["it"]
+    s = jax.lax.while_loop(busy, body, state)
+    pos, rot = _split_errors(chain, opts.kind, s["out_e"])
+    return s["out_q"], pos, rot, s["out_it"]
+
+
+def _lane_count(size: int) -> int:
+    """Slots of the work queue: an eighth of the batch, at least 256 (or the batch).
+
+    Fewer slots waste less work on the tail but run more, shorter loop iterations.
+    """
+    return min(size, max(256, -(-size // 8)))
 
 
 def _where(mask, new, old):
