@@ -21,6 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _kinematics as kin
+from . import analytic
+from ._ik import ik
 from ._planar import planar
 
 # One compiled function per public call: the demo then compiles a handful of
@@ -237,11 +239,50 @@ def static_torques(ctx: Context) -> Section:
     )
 
 
+def inverse_kinematics(ctx: Context) -> Section:
+    """The course's 2R example: gradient descent, Levenberg-Marquardt and the closed form."""
+    arm = planar([1.0, 1.0])
+    dt = _dtype()
+    q0 = jnp.asarray([np.pi / 4, np.pi / 2], dt)
+    goal = np.array([-np.sqrt(2.0), np.sqrt(2.0)])
+    expected = np.array([3 * np.pi / 4, 0.0])
+    rows, values, ok = [], {}, True
+    for method, tol in (("gd", 1e-3), ("lm", 1e-4 if dt == jnp.float32 else 1e-6)):
+        res = ik(arm, jnp.asarray(goal, dt), q0, method=method)
+        tip = np.asarray(_end_effector(arm, res.q))[:2]
+        err = float(np.linalg.norm(tip - goal))
+        ok &= bool(res.success) and err <= tol
+        rows.append((method, _vec(np.asarray(res.q)), str(int(res.iterations)), _sci(err)))
+        values[method] = {"q": np.asarray(res.q), "error": err, "iterations": int(res.iterations)}
+    sols, valid = analytic.two_link(jnp.asarray(goal, dt), 1.0, 1.0)
+    for b in range(2):
+        tip = np.asarray(_end_effector(arm, sols[b]))[:2]
+        err = float(np.linalg.norm(tip - goal))
+        ok &= bool(valid[b]) and err <= 1e-4
+        rows.append((f"closed form, branch {b}", _vec(np.asarray(sols[b])), "-", _sci(err)))
+    values["analytic"] = np.asarray(sols)
+    return Section(
+        title="Inverse kinematics: 2R arm, unit links, from [pi/4, pi/2] to [-sqrt2, sqrt2]",
+        intro=(
+            "The goal is at full reach, so the answer [3pi/4, 0] is a singular configuration. "
+            "Gradient descent (the course's method, step sizes chosen automatically) and "
+            "Levenberg-Marquardt both get there; the closed form gives both elbow branches, "
+            "which coincide at full reach. Errors are |fk(q) - goal|."
+        ),
+        headers=("method", "q (rad)", "iterations", "tip error (m)"),
+        rows=rows,
+        check=f"gd within 1e-3 m, lm within its tolerance; expected q = {_vec(expected)}",
+        ok=bool(ok),
+        values=values,
+    )
+
+
 SECTIONS: tuple[Callable[[Context], Section], ...] = (
     rrr_rotation_rows,
     jacobian_methods,
     sample_velocities,
     static_torques,
+    inverse_kinematics,
 )
 
 
