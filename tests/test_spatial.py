@@ -109,8 +109,10 @@ N_CONFIGS = 4
 FLOAT32_METHODS = {n: ("analytic", "autodiff", "fd") for n in CASES}
 FLOAT32_METHODS.update({"panda-link8": ("analytic",), "panda-hand": ("analytic",)})
 METHODS = ("analytic", "autodiff", "fd")
-TOL64 = {"fk": 1e-12, "analytic": 1e-11, "autodiff": 1e-11, "fd": 1e-8}
-TOL32 = {"fk": 2e-5, "analytic": 2e-5, "autodiff": 2e-5, "fd": 2e-3}
+# Worst errors seen against MuJoCo (float64 / float32): fk, analytic and autodiff
+# 1.2e-15 / 3e-7, fd 3e-11 / 2e-5 (central differences with the default step).
+TOL64 = {"fk": 1e-12, "analytic": 1e-12, "autodiff": 1e-12, "fd": 2e-10}
+TOL32 = {"fk": 2e-6, "analytic": 2e-6, "autodiff": 2e-6, "fd": 2e-4}
 
 
 def _configs(chain, seed):
@@ -383,11 +385,11 @@ def test_grad_wrt_geometry_matches_finite_differences():
         frames = jk.fk(dataclasses.replace(chain, A_pos=a_pos), q)
         return jnp.sum(weights * frames)
 
-    grad = np.asarray(jax.grad(objective)(chain.A_pos))
+    grad = np.asarray(jax.jit(jax.grad(objective))(chain.A_pos))
     # every central difference at once, mapping over perturbed geometries
     h = 1e-6
     steps = h * np.eye(chain.A_pos.size).reshape((-1,) + chain.A_pos.shape)
-    values = jax.vmap(objective)(chain.A_pos + np.concatenate([steps, -steps]))
+    values = jax.jit(jax.vmap(objective))(chain.A_pos + np.concatenate([steps, -steps]))
     fd = ((values[: len(steps)] - values[len(steps) :]) / (2 * h)).reshape(chain.A_pos.shape)
     np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-8)
     assert np.abs(grad).max() > 0.1  # the objective does depend on the geometry
@@ -396,9 +398,11 @@ def test_grad_wrt_geometry_matches_finite_differences():
 def test_ee_position_gradient_is_the_parent_rotation(loaded):
     """d p_ee / d A_pos[k] is the rotation of frame k-1 (the identity for k = 0)."""
     chain, q, ref_frames, _ = loaded["arm5-site"]
-    jac = jax.jacobian(lambda a: jk.end_effector(dataclasses.replace(chain, A_pos=a), q[0])[:3, 3])(
-        chain.A_pos
-    )
+
+    def ee_position(a_pos):
+        return jk.end_effector(dataclasses.replace(chain, A_pos=a_pos), q[0])[:3, 3]
+
+    jac = np.asarray(jax.jit(jax.jacrev(ee_position))(chain.A_pos))
     for k in range(chain.dof + 1):
         want = np.eye(3) if k == 0 else ref_frames[0, k - 1, :3, :3]
         np.testing.assert_allclose(jac[:, k, :], want, rtol=0, atol=1e-12)
