@@ -94,7 +94,9 @@ def residual(chain, kind: str, target, q):
     if kind == "position":
         return target - pose[..., :3, 3], jac[..., :3, :]
     pos_err = target[..., :3, 3] - pose[..., :3, 3]
-    rot_err = so3_log(target[..., :3, :3] @ jnp.swapaxes(pose[..., :3, :3], -1, -2))
+    # R_target R^T as a broadcast product (batched tiny `dot`s are slow on CPU)
+    rel = jnp.sum(target[..., :3, None, :3] * pose[..., None, :3, :3], -1)
+    rot_err = so3_log(rel)
     return jnp.concatenate([pos_err, rot_err], -1), jac
 
 
@@ -183,11 +185,11 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     def lm_step(jac, e, lam):
         # damped Gauss-Newton in task space: dq = J^T (J J^T + lam s I)^-1 e, equal to
         # (J^T J + lam s I)^-1 J^T e; m <= 6, so the solve is tiny and unrolled
-        jjt = jac @ jnp.swapaxes(jac, -1, -2)
+        jjt = _mtm(jac)
         m = jjt.shape[-1]
         scale = jnp.trace(jjt, axis1=-2, axis2=-1) / m + eps
         a = jjt + (lam * scale)[:, None, None] * jnp.eye(m, dtype=dt)
-        return jnp.einsum("bmn,bm->bn", jac, spd_solve(a, e))
+        return _jt_e(jac, spd_solve(a, e))
 
     def propose(s):
         e, jac, q = s["e"], s["jac"], s["q"]
@@ -201,7 +203,7 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
                 dq = jnp.where(held, 0.0, free)
             return dq
         # gradient descent on h = |e|^2: grad h = -2 J^T e; q <- q - alpha grad h
-        grad = -2.0 * jnp.einsum("bmn,bm->bn", jac, e)
+        grad = -2.0 * _jt_e(jac, e)
         return -(step if opts.fixed_step else s["lam"])[..., None] * grad
 
     def attempt_over(s):
@@ -262,10 +264,7 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
             # Barzilai-Borwein step sizes (s's / s'y), halved after a step that fails to
             # lower the cost: plain gradient steps that adapt to ill-conditioning
             ds = q_try - s["q"]
-            dg = 2.0 * (
-                jnp.einsum("bmn,bm->bn", jac_try, e_try)
-                - jnp.einsum("bmn,bm->bn", s["jac"], s["e"])
-            )
+            dg = 2.0 * (_jt_e(jac_try, e_try) - _jt_e(s["jac"], s["e"]))
             sy = -jnp.sum(ds * dg, -1)
             bb = jnp.sum(ds * ds, -1) / jnp.where(sy > 0, sy, 1.0)
             lam = jnp.where(
@@ -313,6 +312,18 @@ def _lane_count(size: int) -> int:
     Fewer slots waste less work on the tail but run more, shorter loop iterations.
     """
     return min(size, max(256, -(-size // 8)))
+
+
+# Batched products of tiny matrices as broadcast products and short sums: XLA's CPU
+# backend runs batched `dot`s of 6x7 matrices several times slower than these fused loops.
+def _mtm(jac):
+    """J J^T for (B, m, n) -> (B, m, m)."""
+    return jnp.sum(jac[:, :, None, :] * jac[:, None, :, :], -1)
+
+
+def _jt_e(jac, e):
+    """J^T e for (B, m, n), (B, m) -> (B, n)."""
+    return jnp.sum(jac * e[:, :, None], 1)
 
 
 def _where(mask, new, old):
