@@ -131,6 +131,11 @@ def _check_readme(out: str):
     assert "RRPRR (6, 4, 4) (6, 5)" in lines
     reached = _array(out, "RRPRR (6, 4, 4) (6, 5)\n").reshape(2, 2)
     np.testing.assert_allclose(reached, [[1.2, 0.5], [1.2, 0.5]], atol=1e-5)
+    # jk.ik: the course's 2R example by gradient descent, and an unreachable target
+    assert "True True" in lines
+    far = lines[lines.index("True True") + 1].split()
+    assert far[0] == "False"
+    assert abs(float(far[1]) - (np.sqrt(10.0) - 2.0)) < 1e-4  # closest reach: |t| - 2
     assert lines[-1].startswith("q:")  # the JaxkinError names the argument
 
 
