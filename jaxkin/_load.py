@@ -154,9 +154,9 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
     to `ee`, with limits from the file. Fixed joints (bodies without joints) fold into
     the fixed transforms between frames.
 
-    **Raises:** `JaxkinError` for an unknown name (the message lists those that exist),
-    a `base` that is not an ancestor of `ee`, free or ball joints on the path, or a path
-    without joints.
+    **Raises:** `JaxkinError` for an unknown name (the message lists those that exist), a
+    name that is not a string, a `base` that is not an ancestor of `ee`, free or ball
+    joints on the path, a path without joints, and the source errors of `compile_model`.
     """
     import mujoco
 
