@@ -161,10 +161,16 @@ def _spatial_frames(chain: SpatialChain, q):
     written as three broadcast products rather than small matrix multiplications,
     which XLA's CPU backend runs slowly when batched.
     """
-    if chain.A_rot.ndim != 3:
+    ranks = {"A_rot": 3, "A_pos": 2, "axes": 2, "refs": 1, "limits": 2}
+    stacked = [
+        f"{k} {tuple(getattr(chain, k).shape)}"
+        for k, r in ranks.items()
+        if getattr(chain, k).ndim != r
+    ]
+    if stacked:
         raise JaxkinError(
-            "chain: a stacked batch of spatial chains is not supported directly; "
-            "map over the chains with jax.vmap"
+            "chain: a stacked batch of spatial chains is not supported directly "
+            f"({', '.join(stacked)}); map over the chains with jax.vmap"
         )
     n = chain.dof
     dt = jnp.result_type(q, chain.A_pos)

@@ -406,3 +406,18 @@ def test_ee_position_gradient_is_the_parent_rotation(loaded):
     for k in range(chain.dof + 1):
         want = np.eye(3) if k == 0 else ref_frames[0, k - 1, :3, :3]
         np.testing.assert_allclose(jac[:, k, :], want, rtol=0, atol=1e-12)
+
+
+def test_stacked_geometry_is_refused_with_a_pointer_to_vmap():
+    chain = jk.load(ARM5, ee="tool")
+    q = jnp.zeros(chain.dof)
+    for field in ("A_rot", "A_pos", "axes", "refs"):
+        value = getattr(chain, field)
+        stacked = dataclasses.replace(chain, **{field: jnp.stack([value, value])})
+        with pytest.raises(jk.JaxkinError, match=rf"^chain: .*{field} .*jax\.vmap"):
+            jk.fk(stacked, q)
+    # mapped with vmap, the same stack works and each member matches its own chain
+    moved = dataclasses.replace(chain, A_pos=chain.A_pos.at[0, 2].add(0.5))
+    both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), chain, moved)
+    got = jax.vmap(jk.end_effector, in_axes=(0, None))(both, q)
+    np.testing.assert_allclose(got[1, :3, 3] - got[0, :3, 3], [0, 0, 0.5], atol=1e-12)
