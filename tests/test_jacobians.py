@@ -238,17 +238,10 @@ def test_spatial_methods_agree(arm5, arm5_qs):
     analytic = jacobians(arm5, arm5_qs, "analytic")
     autodiff = jacobians(arm5, arm5_qs, "autodiff")
     np.testing.assert_allclose(autodiff, analytic, atol=1e-13, rtol=0)
+    # fd: truncation (eps^2 / 6) |d^3 f| ~ 1e-11 at the default eps ~ 6e-6, rounding
+    # ~ 1e-16 / eps ~ 2e-11; a one-sided difference would be off by ~ eps ~ 1e-6
     fd = jacobians(arm5, arm5_qs, "fd")
     np.testing.assert_allclose(fd, analytic, atol=1e-9, rtol=0)
-
-
-def test_spatial_fd_error_is_second_order(arm5, arm5_qs):
-    analytic = jacobians(arm5, arm5_qs)
-    steps = jax.jit(lambda c, q: [jk.jacobians(c, q, method="fd", eps=e) for e in (1e-2, 1e-3)])
-    errs = [np.abs(np.asarray(fd) - analytic).max() for fd in steps(arm5, arm5_qs)]
-    # central differences: a tenth of the step, a hundredth of the error
-    assert 1e-6 < errs[0] < 1e-3
-    assert 50 < errs[0] / errs[1] < 200
 
 
 def test_spatial_float32(arm5, arm5_qs):
@@ -266,16 +259,17 @@ def test_spatial_float32(arm5, arm5_qs):
 # -- JAX's own derivatives of fk --------------------------------------------------------
 
 
-def test_jacfwd_equals_jacrev_of_fk(arm5, arm5_qs):
-    planar = make_planar(PLANAR["PPRRP"])
-    for chain, q in ((planar, random_q(5, seed=2)[0]), (arm5, arm5_qs[0])):
-        # two small compiles cost less than one of both (or than eager reverse mode)
-        fwd = jax.jit(jax.jacfwd(jk.fk, argnums=1))(chain, q)
-        rev = jax.jit(jax.jacrev(jk.fk, argnums=1))(chain, q)
-        pose = (3,) if chain.planar else (4, 4)
-        assert fwd.shape == (chain.dof + 1, *pose, chain.dof)
-        np.testing.assert_allclose(np.asarray(fwd), np.asarray(rev), atol=1e-14, rtol=0)
-        assert np.abs(np.asarray(fwd)).max() > 0.1
+def test_jacfwd_equals_jacrev_of_fk():
+    # planar here; reverse mode through the spatial kernel is checked in test_transforms
+    chain = make_planar(PLANAR["PPRRP"])
+    q = random_q(5, seed=2)[0]
+    fwd = jax.jit(jax.jacfwd(jk.fk, argnums=1))(chain, q)
+    rev = jax.jit(jax.jacrev(jk.fk, argnums=1))(chain, q)
+    assert fwd.shape == (6, 3, 5)
+    np.testing.assert_allclose(np.asarray(fwd), np.asarray(rev), atol=1e-14, rtol=0)
+    np.testing.assert_allclose(
+        np.asarray(fwd), complex_step_jacobians(PLANAR["PPRRP"], q), atol=1e-12
+    )
 
 
 # -- the course's "sample velocities" check --------------------------------------------

@@ -107,9 +107,7 @@ def test_hand_worked_poses():
 def test_prismatic_convention():
     # P joint: slide q along x turned by the offset, then the link runs along x
     arm = jk.planar([0.25, 1.0], "PR")
-    assert_poses_close(
-        FK(arm, [0.5, 0.0]), [[0.5, 0, 0], [0.75, 0, 0], [1.75, 0, 0]], atol=1e-12
-    )
+    assert_poses_close(FK(arm, [0.5, 0.0]), [[0.5, 0, 0], [0.75, 0, 0], [1.75, 0, 0]], atol=1e-12)
     arm = jk.planar([0.25, 1.0], "PR", offsets=[np.pi / 2, 0.0])
     # slides up y by 0.5, link 1 runs 0.25 along y, then joint 2 at q=0 keeps pointing up
     assert_poses_close(

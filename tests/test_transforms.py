@@ -95,20 +95,13 @@ def test_planar_jit_equals_eager(rpr):
     wrench = np.array([0.5, -1.0, 0.25])
     eager = everything(rpr, q, wrench)
     jitted = jax.jit(everything)(rpr, q, wrench)
+    assert set(eager) == {"fk", "ee", "jacobian1", "torques"} | {f"jacobians_{m}" for m in METHODS}
     for key in eager:
         # fd divides rounding differences (XLA may fuse and reorder) by 2 eps ~ 1e-5
         atol = 1e-10 if key == "jacobians_fd" else 1e-13
         np.testing.assert_allclose(
             np.asarray(jitted[key]), np.asarray(eager[key]), atol=atol, rtol=0, err_msg=key
         )
-
-
-def test_spatial_jit_equals_eager(arm5):
-    q = np.array([0.3, -0.5, 0.1, 1.2, -0.7])
-    eager = jk.end_effector(arm5, q)
-    jitted = jax.jit(jk.end_effector)(arm5, q)
-    assert eager.shape == (4, 4)
-    np.testing.assert_allclose(np.asarray(jitted), np.asarray(eager), atol=1e-14, rtol=0)
 
 
 # -- grad with respect to the geometry ------------------------------------------------
@@ -228,7 +221,7 @@ def test_jit_does_not_retrace_for_new_values():
     assert len(traces) == 3
 
 
-def test_jit_does_not_retrace_for_a_reloaded_spatial_chain(arm5):
+def test_spatial_jit_equals_eager_and_does_not_retrace(arm5):
     traces = []
 
     @jax.jit
@@ -236,12 +229,15 @@ def test_jit_does_not_retrace_for_a_reloaded_spatial_chain(arm5):
         traces.append(1)
         return jk.end_effector(chain, q)
 
-    q = np.zeros(5)
+    q = np.array([0.3, -0.5, 0.1, 1.2, -0.7])
     first = tip(arm5, q)
+    eager = jk.end_effector(arm5, q)
+    assert eager.shape == (4, 4)
+    np.testing.assert_allclose(np.asarray(first), np.asarray(eager), atol=1e-14, rtol=0)
     tip(arm5, q + 0.1)
     moved = dataclasses.replace(arm5, A_pos=arm5.A_pos.at[0].add(jnp.array([1.0, 0.0, 0.0])))
     second = tip(moved, q)
-    tip(jk.load(ARM5, ee="tool"), q)
+    tip(jk.load(ARM5, ee="tool"), q)  # equal static fields: the same trace
     assert len(traces) == 1
     # moving the base body by +1 m in x moves the tip by +1 m in x
     np.testing.assert_allclose(np.asarray(second - first)[:3, 3], [1.0, 0.0, 0.0], atol=1e-12)
