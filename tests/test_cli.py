@@ -104,7 +104,8 @@ def test_demo_runs_and_writes_summary(demo):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
     assert (out / "summary.md").is_file()
-    assert "4 of 4 checks passed" in proc.stdout
+    m = re.search(r"(\d+) of (\d+) checks passed", proc.stdout)
+    assert m and m.group(1) == m.group(2) and int(m.group(2)) >= 5, proc.stdout[-500:]
     # the persistent compilation cache was written where the CLI was told to put it
     assert any(cache.iterdir())
 
@@ -215,3 +216,17 @@ def test_cli_and_demo_load_neither_mujoco_nor_matplotlib(procs):
     proc = procs[0]["imports"]
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+def test_inverse_kinematics_reaches_the_goal(tables):
+    # the course's 2R example: fk of each reported answer, by the closed form, hits the goal
+    _, rows = _table(tables, "Inverse kinematics")
+    goal = np.array([-np.sqrt(2.0), np.sqrt(2.0)])
+    methods = {row[0]: _vec(row[1]) for row in rows}
+    assert {"gd", "lm", "closed form, branch 0", "closed form, branch 1"} <= set(methods)
+    for name, q in methods.items():
+        tip = np.array([np.cos(q[0]) + np.cos(q[0] + q[1]), np.sin(q[0]) + np.sin(q[0] + q[1])])
+        limit = 1e-3 if name == "gd" else 1e-4
+        assert np.linalg.norm(tip - goal) < limit, name
+    for b in ("closed form, branch 0", "closed form, branch 1"):
+        np.testing.assert_allclose(methods[b], [3 * np.pi / 4, 0.0], atol=1e-3)
