@@ -114,13 +114,14 @@ def _split_errors(chain, kind, e):
 
 
 def _seed_box(chain):
-    """Finite (lower, upper) bounds to draw random seeds from: the limits where finite,
-    else [-pi, pi] for revolute joints and [-reach, reach] for prismatic ones."""
+    """Finite (lower, upper) bounds to draw random seeds from: the limits where finite;
+    an unlimited side lies a span (pi for revolute joints, the chain's reach for
+    prismatic ones) beyond the other limit, or at -span / +span if both are open."""
     lim = chain.limits
-    reach = _reach(chain)
-    span = jnp.where(jnp.asarray(chain.revolute), jnp.pi, reach).astype(lim.dtype)
-    lo = jnp.where(jnp.isfinite(lim[:, 0]), lim[:, 0], jnp.maximum(-span, lim[:, 1] - 2 * span))
-    hi = jnp.where(jnp.isfinite(lim[:, 1]), lim[:, 1], jnp.minimum(span, lim[:, 0] + 2 * span))
+    span = jnp.where(jnp.asarray(chain.revolute), jnp.pi, _reach(chain)).astype(lim.dtype)
+    lo_ok, hi_ok = jnp.isfinite(lim[:, 0]), jnp.isfinite(lim[:, 1])
+    lo = jnp.where(lo_ok, lim[:, 0], jnp.where(hi_ok, lim[:, 1] - 2 * span, -span))
+    hi = jnp.where(hi_ok, lim[:, 1], jnp.where(lo_ok, lim[:, 0] + 2 * span, span))
     return lo, hi
 
 
@@ -214,7 +215,8 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     # batch then costs about its total work, not lanes x the slowest element's work.
     size = q0.shape[0]
     lanes = _lane_count(size)
-    budget = max_iters * (opts.restarts + 1)
+    # every seed gets max_iters steps; moving on to a seed costs one evaluation more
+    budget = (max_iters + 1) * (opts.restarts + 1)
     idx = jnp.arange(lanes)
     q = project(q0[:lanes])
     e, jac, h = evaluate(q, target[:lanes])
@@ -286,7 +288,9 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
             h=h,
             lam=jnp.where(fresh, first_lam(jac_try), lam),
             stuck=~fresh & (stuck | flat),
-            it=jnp.where(refill, 0, s["it"]) + 1,
+            # loading a new target is not one of its iterations (nor is it for the
+            # targets loaded before the loop), so results do not depend on the slot
+            it=jnp.where(refill, 0, s["it"] + 1),
             it_seed=jnp.where(fresh, 0, s["it_seed"] + 1),
             seed=seed,
             best_q=_where(improved, q, _where(refill, q, s["best_q"])),
@@ -365,7 +369,10 @@ def _parse_tol(tol, method, dtype):
     if tol is None:
         t = _default_tol(method, dtype)
         return t, t
-    arr = np.asarray(tol, dtype=float) if not v.is_tracer(tol) else None
+    try:
+        arr = None if v.is_tracer(tol) else np.asarray(tol, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
     if (
         arr is None
         or arr.shape not in ((), (2,))
@@ -376,6 +383,33 @@ def _parse_tol(tol, method, dtype):
             f"tol: expected a positive number or a pair (position m, rotation rad), got {tol!r}"
         )
     return (float(arr), float(arr)) if arr.shape == () else (float(arr[0]), float(arr[1]))
+
+
+def _parse_step(step, method):
+    if step is None:
+        return None
+    if method != "gd":
+        raise JaxkinError("step: only method='gd' takes a step size")
+    try:
+        value = float(step)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if v.is_tracer(step) or not np.isfinite(value) or not value > 0:
+        raise JaxkinError(f"step: expected a positive finite number (a step size), got {step!r}")
+    return value
+
+
+def _parse_key(key):
+    if key is None:
+        return jax.random.key(0)
+    dtype = getattr(key, "dtype", None)
+    if dtype is not None and jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key) and key.shape == ():
+        return key
+    if dtype is not None and np.dtype(dtype) == np.uint32 and tuple(key.shape) == (2,):
+        return key  # a legacy jax.random.PRNGKey
+    raise JaxkinError(
+        f"key: expected a jax.random key (jax.random.key(seed)), got {v.describe(key)}"
+    )
 
 
 def _positive_int(x, name, minimum=1):
@@ -448,14 +482,9 @@ def ik(
         chunk_size = _positive_int(chunk_size, "chunk_size")
     dt = jnp.result_type(target, q0, chain.limits)
     tol_pos, tol_rot = _parse_tol(tol, method, dt)
+    step = _parse_step(step, method)
     fixed_step = step is not None
-    if fixed_step:
-        if v.is_tracer(step) or not np.isfinite(step) or not step > 0:
-            raise JaxkinError(f"step: expected a positive finite step size, got {step!r}")
-        if method != "gd":
-            raise JaxkinError("step: only method='gd' takes a step size")
-    if key is None:
-        key = jax.random.key(0)
+    key = _parse_key(key)
     opts = _Options(method, kind, restarts, bool(limits), fixed_step)
 
     size = int(np.prod(batch, dtype=np.int64))

@@ -37,7 +37,7 @@ ARM2_PI = jk.planar([1.0, 1.0], limits=[[-PI, PI], [-PI, PI]])
 ARM3 = jk.planar(list(L3))
 
 
-# -- independent references ------------------------------------------------------------------
+# -- independent references -------------------------------------------------------------------
 
 
 def wrap(a):
@@ -118,7 +118,7 @@ def rng():
     return np.random.default_rng(20240531)
 
 
-# -- the course's 2R example -------------------------------------------------------------------
+# -- the course's 2R example ------------------------------------------------------------------
 
 
 def test_course_gd_reaches_singular_goal():
@@ -179,7 +179,7 @@ def test_course_gd_fixed_step_takes_steps_that_raise_the_error():
         assert float(res.pos_error) == pytest.approx(errs[best], abs=1e-12)
 
 
-# -- unreachable and non-finite targets --------------------------------------------------------
+# -- unreachable and non-finite targets -------------------------------------------------------
 
 
 @pytest.mark.parametrize("method", ["lm", "gd"])
@@ -205,7 +205,7 @@ def test_non_finite_target(method, bad):
     assert np.all(np.isfinite(np.asarray(res.q)))
 
 
-# -- bad input -----------------------------------------------------------------------------------
+# -- bad input --------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
@@ -249,7 +249,6 @@ def test_bad_input_names_the_argument(kwargs, name):
         jk.ik(ARM2, target, **kwargs)
 
 
-@pytest.mark.xfail(strict=True, reason="non-numeric step/tol/key escape as TypeError/ValueError")
 @pytest.mark.parametrize(
     "kwargs, name",
     [
@@ -269,7 +268,7 @@ def test_bad_chain():
         jk.ik(object(), [1.0, 0.5])
 
 
-# -- joint limits ----------------------------------------------------------------------------------
+# -- joint limits -----------------------------------------------------------------------------
 
 
 def in_limits(chain, q):
@@ -309,7 +308,7 @@ def test_start_outside_limits():
     assert pos_dist(np_fk([1, 1], res.q), target) <= 1e-6
 
 
-# -- pose goals on RRR -------------------------------------------------------------------------------
+# -- pose goals on RRR ------------------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
@@ -348,7 +347,7 @@ def test_rrr_pose_goals(rrr_poses, rng, method, noise):
     assert abs(tip[1, 2] - target[1, 2]) > 12
 
 
-# -- analytic vs numeric: started near a branch, the solver converges to it ---------------------------
+# -- analytic vs numeric: started near a branch, the solver converges to it -------------------
 
 
 def test_two_link_branches(rng):
@@ -423,9 +422,7 @@ def test_pr_slide_limits(rng):
 
 
 def rpr_targets(rng):
-    q = np.stack(
-        [rng.uniform(-PI, PI, 6), rng.uniform(0.3, 1.5, 6), rng.uniform(-PI, PI, 6)], -1
-    )
+    q = np.stack([rng.uniform(-PI, PI, 6), rng.uniform(0.3, 1.5, 6), rng.uniform(-PI, PI, 6)], -1)
     return rpr_tip(q)
 
 
@@ -466,7 +463,7 @@ def test_rpr_slide_limit(rng):
     np.testing.assert_allclose(q[ok, 1], sols[ok, 0, 1], atol=1e-5)
 
 
-# -- batches, broadcasting, jit ---------------------------------------------------------------------
+# -- batches, broadcasting, jit ---------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
@@ -585,12 +582,13 @@ def test_grad_is_implicit():
     # for a square system at a solution, dq/dtarget = J^-1
     q_star = np.array([0.4, 1.2])
     target = jnp.asarray(np_fk([1, 1], q_star)[:2])
-    grad = jax.grad(lambda t: jnp.sum(jk.ik(ARM2, t, q_star + 0.05).q))(target)
+    # under jit the transpose is traced (and fails) before anything compiles
+    grad = jax.jit(jax.grad(lambda t: jnp.sum(jk.ik(ARM2, t, q_star + 0.05).q)))(target)
     want = np.linalg.inv(np_jac2(q_star)).T @ np.ones(2)
     np.testing.assert_allclose(grad, want, atol=1e-5)
 
 
-# -- restarts, keys and chunks (300 targets: the solver's slots refill) -------------------------------
+# -- restarts, keys and chunks (300 targets: the solver's slots refill) -----------------------
 
 
 @pytest.fixture(scope="module")
@@ -632,17 +630,17 @@ def test_restarts_succeed(many):
     # (tip at the base, the first column of J zero), where the solver stalls
     assert np.mean(ok[kinds == "reach"]) >= 0.95
     assert not np.any(ok[kinds == "far"])
-    # unreachable: the closest reach, |t| - 2 away
+    # unreachable: never closer than the closest reach |t| - 2, and nearly always at it; a
+    # target beyond the seam of the [-pi, pi] limits can leave every seed at the limit
+    # (a local minimum), so "closest" means the closest configuration found
     far = kinds == "far"
-    np.testing.assert_allclose(dist[far], np.linalg.norm(target[far], axis=-1) - 2, atol=1e-8)
+    gap = dist[far] - (np.linalg.norm(target[far], axis=-1) - 2)
+    assert np.all(gap >= -1e-9)
+    assert np.mean(gap <= 1e-8) >= 0.9
     # the budget: max_iters (100) per seed, 5 seeds
     assert np.all(np.asarray(res.iterations) <= 500)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="_seed_box gives lo=+inf, hi=-inf for unlimited joints: every random seed is NaN",
-)
 def test_restarts_succeed_on_unlimited_joints(many):
     target, q0, kinds, _ = many
     res = jk.ik(ARM2, target, q0, restarts=4)
@@ -656,11 +654,6 @@ def test_chunks_equal_one_call(many):
     assert_same_result(chunked, res, iterations=False)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a refilled work-queue slot counts its first evaluation as an iteration: targets "
-    "after the first 256 get one iteration less of the budget (different q at small max_iters)",
-)
 @pytest.mark.parametrize("max_iters", [None, 1])
 def test_chunks_equal_one_call_iterations(many, max_iters):
     # one call runs 256 slots that refill; chunks of 128 never refill
@@ -687,3 +680,33 @@ def test_keys(many):
     for r in (a, c):
         assert np.all(in_limits(ARM2_PI, r.q))
         assert np.all(np.asarray(r.iterations) <= 5)
+
+
+# -- every seed gets its max_iters ------------------------------------------------------------
+
+
+def test_each_seed_gets_max_iters():
+    # A chain whose limits are a single point makes the random seed that point exactly;
+    # limits=False leaves the start q0 free. Fixed-step gd from the seed needs exactly
+    # m steps (the course's loop in NumPy), from q0 more than m: with max_iters=m and
+    # one restart the seed must reach the target on its m-th step.
+    seed = np.array([0.0, 0.8])
+    chain = jk.planar([1.0, 1.0], limits=np.stack([seed, seed], -1))
+    target = np_fk([1, 1], [0.3, 1.2])[:2]
+    alpha = 0.2
+
+    def steps_to_tol(q):
+        q = np.array(q, float)
+        for k in range(1000):
+            e = target - np_fk([1, 1], q)[:2]
+            if np.linalg.norm(e) <= 1e-3:
+                return k, q
+            q = q + 2 * alpha * np_jac2(q).T @ e
+        raise AssertionError("no convergence")
+
+    m, q_end = steps_to_tol(seed)
+    q0 = np.array([2.5, 0.5])
+    assert steps_to_tol(q0)[0] > m
+    res = jk.ik(chain, target, q0, method="gd", step=alpha, max_iters=m, restarts=1, limits=False)
+    assert bool(res.success)
+    np.testing.assert_allclose(res.q, q_end, rtol=0, atol=1e-10)
