@@ -1,0 +1,220 @@
+"""`jk.ik` on spatial chains: round trips on tests/models/arm5.xml and the Franka Panda.
+
+Targets are C MuJoCo's `mj_kinematics` poses of random in-limit configurations, and the
+answers are checked with MuJoCo again: the end-effector pose of the answer must be
+within `tol` wherever `success` is claimed (and nowhere else), with the joints inside
+their limits. Each chain, target kind and batch size compiles the solver for tens of
+seconds on a slow CPU, so every test reuses one of five: (64,) pose and position
+batches per robot with `restarts=8`, and one target of arm5.
+"""
+
+from __future__ import annotations
+
+import os
+import sysconfig
+
+import jax
+import mujoco
+import numpy as np
+import pytest
+
+import jaxkin as jk
+from jaxkin._load import compile_model
+
+ARM5 = os.path.join(os.path.dirname(__file__), "models", "arm5.xml")
+PANDA = os.path.join(
+    sysconfig.get_paths()["purelib"],
+    "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf",
+)
+BATCH = 64
+RESTARTS = 8
+TOL = 1e-6  # the float64 default for method="lm"
+
+
+class MjFk:
+    """End-effector poses from C MuJoCo (`mj_kinematics`) of a chain's joints."""
+
+    def __init__(self, model, joint_names, ee):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joint_names]
+        assert min(ids) >= 0
+        self.adr = [model.jnt_qposadr[j] for j in ids]
+        self.site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, ee)
+        self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ee)
+        assert self.site >= 0 or self.body >= 0
+
+    def __call__(self, q):
+        """(..., 4, 4) poses of (..., n) joint values."""
+        q = np.asarray(q, np.float64)
+        out = np.zeros(q.shape[:-1] + (4, 4))
+        for i in np.ndindex(q.shape[:-1]):
+            self.data.qpos[:] = self.model.qpos0
+            self.data.qpos[self.adr] = q[i]
+            mujoco.mj_kinematics(self.model, self.data)
+            if self.site >= 0:
+                pos, rot = self.data.site_xpos[self.site], self.data.site_xmat[self.site]
+            else:
+                pos, rot = self.data.xpos[self.body], self.data.xmat[self.body]
+            out[i][:3, :3] = rot.reshape(3, 3)
+            out[i][:3, 3] = pos
+            out[i][3, 3] = 1.0
+        return out
+
+
+def rotation_angle(ra, rb):
+    """Angle (rad) of ra^T rb, accurate near 0 (atan2 of the sine and cosine parts)."""
+    m = np.swapaxes(ra, -1, -2) @ rb
+    skew = m - np.swapaxes(m, -1, -2)
+    sin = 0.5 * np.linalg.norm(
+        np.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]]), axis=0
+    )
+    cos = 0.5 * (np.trace(m, axis1=-2, axis2=-1) - 1.0)
+    return np.arctan2(sin, cos)
+
+
+def in_limit_box(chain):
+    lim = np.asarray(chain.limits, np.float64)
+    lo = np.where(np.isfinite(lim[:, 0]), lim[:, 0], -np.pi)
+    hi = np.where(np.isfinite(lim[:, 1]), lim[:, 1], np.pi)
+    return lo, hi
+
+
+def within_limits(chain, q):
+    lim = np.asarray(chain.limits, np.float64)
+    q = np.asarray(q, np.float64)
+    return np.all((q >= lim[:, 0]) & (q <= lim[:, 1]), -1)
+
+
+@pytest.fixture(scope="module")
+def robots():
+    """name: (chain, MuJoCo fk, q_star (64, n), target poses (64, 4, 4), starts (64, n))."""
+    out = {}
+    for i, (name, src, ee, model) in enumerate(
+        [
+            ("arm5", ARM5, "tool", mujoco.MjModel.from_xml_path(ARM5)),
+            ("panda", PANDA, "panda_link8", compile_model(PANDA)),
+        ]
+    ):
+        chain = jk.load(src, ee=ee)
+        fk = MjFk(model, chain.joint_names, ee)
+        rng = np.random.default_rng(100 + i)
+        lo, hi = in_limit_box(chain)
+        q_star = rng.uniform(lo, hi, (BATCH, chain.dof))
+        q0 = rng.uniform(lo, hi, (BATCH, chain.dof))
+        out[name] = (chain, fk, q_star, fk(q_star), q0)
+    return out
+
+
+_SOLVED = {}
+
+
+def solved(robots, name, kind):
+    """The (64,) batch solved once per robot and kind: (targets, result, MuJoCo poses)."""
+    if (name, kind) not in _SOLVED:
+        chain, fk, _, poses, q0 = robots[name]
+        target = poses if kind == "pose" else poses[:, :3, 3]
+        res = jk.ik(chain, target, q0, restarts=RESTARTS)
+        _SOLVED[name, kind] = (target, res, fk(np.asarray(res.q)))
+    return _SOLVED[name, kind]
+
+
+CASES = [("arm5", "pose"), ("arm5", "position"), ("panda", "pose"), ("panda", "position")]
+
+
+@pytest.mark.parametrize("name, kind", CASES)
+def test_round_trip_answers(robots, name, kind):
+    chain, _, _, poses, _ = robots[name]
+    target, res, got = solved(robots, name, kind)
+    n = chain.dof
+    assert res.q.shape == (BATCH, n) and res.success.shape == (BATCH,)
+    q = np.asarray(res.q)
+    assert np.all(np.isfinite(q))
+    assert np.all(within_limits(chain, q))
+    pos = np.linalg.norm(got[:, :3, 3] - poses[:, :3, 3], axis=-1)
+    rot = rotation_angle(poses[:, :3, :3], got[:, :3, :3]) if kind == "pose" else np.zeros(BATCH)
+    # the reported errors are those of the answer (also where it failed)
+    np.testing.assert_allclose(res.pos_error, pos, rtol=1e-6, atol=1e-10)
+    np.testing.assert_allclose(res.rot_error, rot, rtol=1e-6, atol=1e-10)
+    # success is exactly "within tol" (a margin for rounding at the threshold)
+    err = np.maximum(pos, rot)
+    succ = np.asarray(res.success)
+    assert np.all(succ[err <= TOL * (1 - 1e-6)])
+    assert not np.any(succ[err > TOL * (1 + 1e-6)])
+
+
+@pytest.mark.parametrize(
+    "name, kind, floor",
+    [
+        # 5 joints for a 6-D pose, with a short slide: a few random starts fail
+        ("arm5", "pose", 0.9),
+        ("arm5", "position", 0.95),
+        ("panda", "pose", 0.95),
+        ("panda", "position", 0.95),
+    ],
+)
+def test_round_trip_success_rate(robots, name, kind, floor):
+    _, res, _ = solved(robots, name, kind)
+    assert np.mean(np.asarray(res.success)) >= floor
+
+
+def test_iterations_within_budget(robots):
+    _, res, _ = solved(robots, "panda", "pose")
+    its = np.asarray(res.iterations)
+    assert np.all(its >= 1)
+    assert np.all(its <= 100 * (RESTARTS + 1))
+
+
+def test_batch_shape_and_loop(robots):
+    chain, _, q_star, poses, _ = robots["arm5"]
+    rng = np.random.default_rng(7)
+    lo, hi = in_limit_box(chain)
+    q0 = np.clip(q_star + rng.uniform(-0.05, 0.05, q_star.shape), lo, hi)
+    flat = jk.ik(chain, poses, q0, restarts=RESTARTS)
+    # the same targets as an (8, 8) batch: the same compiled solver, the same answers
+    grid = jk.ik(chain, poses.reshape(8, 8, 4, 4), q0.reshape(8, 8, -1), restarts=RESTARTS)
+    assert grid.q.shape == (8, 8, chain.dof) and grid.success.shape == (8, 8)
+    np.testing.assert_array_equal(grid.q.reshape(BATCH, -1), flat.q)
+    # started near their configurations, all are reached
+    assert np.all(np.asarray(flat.success))
+    # and one call per target gives the same answers (the first five)
+    for i in range(5):
+        one = jk.ik(chain, poses[i], q0[i], restarts=RESTARTS)
+        assert one.q.shape == (chain.dof,) and one.success.shape == ()
+        np.testing.assert_allclose(one.q, flat.q[i], rtol=0, atol=1e-10)
+        assert bool(one.success) == bool(flat.success[i])
+        np.testing.assert_allclose(one.pos_error, flat.pos_error[i], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(one.rot_error, flat.rot_error[i], rtol=0, atol=1e-12)
+        assert int(one.iterations) == int(flat.iterations[i])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_pose(robots, bad):
+    chain, _, _, poses, _ = robots["arm5"]
+    target = poses[0].copy()
+    target[0, 3] = bad
+    res = jk.ik(chain, target, restarts=RESTARTS)  # the one-target solver of the loop
+    assert not bool(res.success)
+    assert np.all(np.isfinite(np.asarray(res.q)))
+    assert within_limits(chain, res.q)
+
+
+@pytest.mark.parametrize("shape", [(4,), (6,), (2,), (3, 4), (4, 4, 2), (4, 3, 4), ()])
+def test_bad_target_shape(robots, shape):
+    chain = robots["panda"][0]
+    with pytest.raises(jk.JaxkinError, match="target"):
+        jk.ik(chain, np.zeros(shape))
+
+
+@pytest.mark.parametrize("q0", [np.zeros(5), np.zeros((2, 6)), np.zeros(8)])
+def test_bad_q0_shape(robots, q0):
+    chain = robots["panda"][0]
+    with pytest.raises(jk.JaxkinError, match="q0"):
+        jk.ik(chain, np.eye(4), q0)
+
+
+def test_ikresult_leaves(robots):
+    _, res, _ = solved(robots, "panda", "position")
+    leaves = jax.tree_util.tree_leaves(res)
+    assert len(leaves) == 5
+    np.testing.assert_array_equal(res.rot_error, 0.0)
