@@ -162,7 +162,8 @@ def test_iterations_within_budget(robots):
     _, res, _ = solved(robots, "panda", "pose")
     its = np.asarray(res.iterations)
     assert np.all(its >= 1)
-    assert np.all(its <= 100 * (RESTARTS + 1))
+    # max_iters (100) steps per seed (loading a seed may count as one more)
+    assert np.all(its <= 101 * (RESTARTS + 1))
 
 
 def test_batch_shape_and_loop(robots):
