@@ -8,9 +8,10 @@ turns about its unit axis ``axes[k]`` (in that frame) by ``q_k - refs[k]``, a
 slide moves along it by the same amount. This is MuJoCo's ``mj_kinematics``
 restricted to the path from base to end effector.
 
-The kernel unrolls the joints and keeps the (flattened) batch axis last, so
-the compiled code is a short chain of fused elementwise loops over contiguous
-batch-length rows: no small matrix products, no scan (see ``bench/bench_fk.py``).
+The kernel keeps the (flattened) batch axis last, so every step is a fused
+elementwise loop over contiguous batch-length rows (no small matrix products),
+and runs the joints as a `lax.scan`, so each frame is computed once and stored
+(see `_spatial_frames` and ``bench/bench_kernels.py``).
 """
 
 from __future__ import annotations
@@ -74,25 +75,25 @@ class SpatialChain:
 
     def _frames(self, q):
         """(..., n+1, 4, 4) homogeneous poses of all frames."""
-        rots, poss = _spatial_frames(self, q)
-        frames = _homogeneous(jnp.stack(rots), jnp.stack(poss))  # (n+1, 4, 4, B)
+        (xs,), ee = _spatial_frames(self, q, ("x",))
+        frames = _homogeneous(jnp.concatenate([xs, ee[None]]))  # (n+1, 4, 4, B)
         return _batch_first(frames, q.shape[:-1])
 
     def _end_effector(self, q):
-        rots, poss = _spatial_frames(self, q)
-        return _batch_first(_homogeneous(rots[-1], poss[-1]), q.shape[:-1])
+        _, ee = _spatial_frames(self, q)
+        return _batch_first(_homogeneous(ee), q.shape[:-1])
 
     def _jacobians(self, q):
         """(..., n+1, 6, n) geometric Jacobians (rows v, omega; world frame)."""
-        rots, poss = _spatial_frames(self, q)
-        jac = _geometric_jacobian(self, rots, jnp.stack(poss), poss[: self.dof])
-        return _batch_first(jac, q.shape[:-1])
+        (lines,), ee = _spatial_frames(self, q, ("lines",))
+        points = jnp.concatenate([lines[:, 3:], ee[None, :, 3]])  # (n+1, 3, B)
+        return _batch_first(_geometric_jacobian(self, lines, points, 0), q.shape[:-1])
 
     def _ee_pose_jacobian(self, q):
         """The end-effector pose (..., 4, 4) and its Jacobian (..., 6, n), sharing one fk."""
-        rots, poss = _spatial_frames(self, q)
-        jac = _geometric_jacobian(self, rots, poss[-1][None], poss[: self.dof])[0]
-        pose = _homogeneous(rots[-1], poss[-1])
+        (lines,), ee = _spatial_frames(self, q, ("lines",))
+        jac = _geometric_jacobian(self, lines, ee[None, :, 3], self.dof)[0]
+        pose = _homogeneous(ee)
         return _batch_first(pose, q.shape[:-1]), _batch_first(jac, q.shape[:-1])
 
 
@@ -108,16 +109,6 @@ def _batch_first(x, batch):
     return jnp.moveaxis(x, -1, 0).reshape(batch + x.shape[:-1])
 
 
-def _matmul(a, b):
-    """(3, 3, B) @ (3, 3, B | 1): three broadcast products, no reduction."""
-    return sum(a[:, k][:, None, :] * b[k][None, :, :] for k in range(3))
-
-
-def _matvec(a, x):
-    """(3, 3, B) @ (3,) or (3, B) -> (3, B)."""
-    return sum(a[:, k] * x[k] for k in range(3))
-
-
 def _cross(a, b):
     """Cross product along axis -2: (..., 3, B)."""
     a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
@@ -125,41 +116,153 @@ def _cross(a, b):
     return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -2)
 
 
-def _homogeneous(rot, pos):
-    """(..., 3, 3, B) and (..., 3, B) -> (..., 4, 4, B)."""
-    top = jnp.concatenate([rot, pos[..., None, :]], -2)  # (..., 3, 4, B)
-    last = jnp.zeros(top.shape[:-3] + (1, 4, top.shape[-1]), top.dtype).at[..., 0, 3, :].set(1.0)
-    return jnp.concatenate([top, last], -3)
+def _homogeneous(x):
+    """(..., 3, 4, B) rows [R | p] -> (..., 4, 4, B), with the row (0, 0, 0, 1) below."""
+    last = jnp.zeros(x.shape[:-3] + (1, 4, x.shape[-1]), x.dtype).at[..., 0, 3, :].set(1.0)
+    return jnp.concatenate([x, last], -3)
 
 
-def _geometric_jacobian(chain, rots, points, joint_pos):
-    """Jacobians (frames, 6, n, B) of the points (frames, 3, B) moved by all joints.
+def _compose(x, t):
+    """[R | p] (3, 4, B) times [[L, l], [0, 1]] given as t = [L | l] (3, 4, B or 1).
 
-    A hinge j adds (z_j x (p - p_j), z_j), a slide (z_j, 0), for joints upstream of
-    the point only: with world axis z_j = R_j a_j (a hinge leaves its own axis fixed).
+    Written as four broadcast products: one elementwise loop over (3, 4, B), no
+    small matrix products (which XLA's CPU backend runs slowly when batched).
+    """
+    last = np.zeros((1, 4, 1), x.dtype)
+    last[0, 3, 0] = 1.0
+    return sum(x[:, m, None, :] * t[m][None] for m in range(3)) + x[:, 3, None, :] * last
+
+
+@jax.custom_jvp
+def _sincos(x):
+    """(sin x, cos x), vectorizable: XLA's CPU backend calls scalar libm for jnp.sin/cos.
+
+    Cody-Waite reduction by pi/2, then Cephes' minimax polynomials on [-pi/4, pi/4]:
+    within 2 ulp of the correctly rounded values for |x| < 1e4 (float32) and
+    |x| < 1e6 (float64), far beyond any joint range.
+    """
+    k = jnp.round(x * (2 / np.pi))
+    if x.dtype == jnp.float32:
+        r = ((x - k * 1.5703125) - k * 4.837512969970703125e-4) - k * 7.54978995489188216e-8
+        z = r * r
+        s = r + r * z * (-1.6666654611e-1 + z * (8.3321608736e-3 + z * -1.9515295891e-4))
+        c = (1.0 - 0.5 * z) + z * z * (
+            4.166664568298827e-2 + z * (-1.388731625493765e-3 + z * 2.443315711809948e-5)
+        )
+    else:
+        r = (x - k * 1.57079632673412561417) - k * 6.07710050650619224932e-11
+        z = r * r
+        s = r + r * z * (
+            -1.66666666666666307295e-1
+            + z
+            * (
+                8.33333333332211858878e-3
+                + z
+                * (
+                    -1.98412698295895385996e-4
+                    + z
+                    * (
+                        2.75573136213857245213e-6
+                        + z * (-2.50507477628578072866e-8 + z * 1.58962301576546568060e-10)
+                    )
+                )
+            )
+        )
+        c = (1.0 - 0.5 * z) + z * z * (
+            4.16666666666665929218e-2
+            + z
+            * (
+                -1.38888888888730564116e-3
+                + z
+                * (
+                    2.48015872888517045348e-5
+                    + z
+                    * (
+                        -2.75573141792967388112e-7
+                        + z * (2.08757008419747316778e-9 + z * -1.13585365213876817300e-11)
+                    )
+                )
+            )
+        )
+    quadrant = k.astype(jnp.int32) & 3
+    odd = (quadrant & 1) == 1
+    sin = jnp.where(odd, c, s)
+    cos = jnp.where(odd, s, c)
+    return jnp.where(quadrant >= 2, -sin, sin), jnp.where(
+        (quadrant == 1) | (quadrant == 2), -cos, cos
+    )
+
+
+@_sincos.defjvp
+def _sincos_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    s, c = _sincos(x)
+    return (s, c), (c * dx, -s * dx)
+
+
+def _joint_constants(chain, dt):
+    """Per joint, the local transform [L | l] = c1 + c0 cos(t) + c2 sin(t) | A_pos + w t.
+
+    A hinge: A R(a, t) = A a a^T + (A - A a a^T) cos t + A [a]x sin t (Rodrigues), w = 0;
+    a slide: L = A, w = A a. Returns c0, c1, c2 (n, 3, 3) and w (n, 3), computed with
+    elementwise products (no tiny dots) and differentiable in the chain's geometry.
+    """
+    a_rot = chain.A_rot[:-1].astype(dt)
+    ax = chain.axes.astype(dt)
+    hinge = np.asarray(chain.revolute)
+    a_ax = sum(a_rot[:, :, m] * ax[:, m, None] for m in range(3))  # (n, 3): A a
+    c1 = a_ax[:, :, None] * ax[:, None, :]
+    x, y, z = ax[:, 0, None], ax[:, 1, None], ax[:, 2, None]
+    r0, r1, r2 = a_rot[:, :, 0], a_rot[:, :, 1], a_rot[:, :, 2]
+    c2 = jnp.stack([r1 * z - r2 * y, r2 * x - r0 * z, r0 * y - r1 * x], -1)  # column j: A (a x e_j)
+    h = hinge[:, None, None]
+    return (
+        jnp.where(h, a_rot - c1, 0.0),
+        jnp.where(h, c1, a_rot),
+        jnp.where(h, c2, 0.0),
+        jnp.where(hinge[:, None], 0.0, a_ax),
+    )
+
+
+def _geometric_jacobian(chain, lines, points, first):
+    """Jacobians (f, 6, n, B) of the points (f, 3, B); point i is moved by joints 0..first+i.
+
+    `lines` (n, 6, B) holds each joint's world axis z_j and anchor p_j. A hinge adds the
+    column (z_j x (p - p_j), z_j), a slide (z_j, 0).
     """
     n = chain.dof
-    z = jnp.stack([_matvec(rots[j], chain.axes[j]) for j in range(n)])  # (n, 3, B)
-    pj = jnp.stack(joint_pos)  # (n, 3, B)
     f = points.shape[0]
-    d = points[:, None] - pj[None]  # (f, n, 3, B)
-    zb = jnp.broadcast_to(z[None], d.shape)
-    hinge = np.asarray(chain.revolute)[None, :, None, None]
-    # frame i < n is moved by joints 0..i; the end effector (last) by all of them
-    first = chain.dof + 1 - f
-    mask = (np.arange(n)[None, :] <= np.arange(first, first + f)[:, None])[:, :, None, None]
-    lin = jnp.where(mask, jnp.where(hinge, _cross(zb, d), zb), 0.0)
-    ang = jnp.where(mask & hinge, zb, 0.0)
-    return jnp.moveaxis(jnp.concatenate([lin, ang], -2), 1, -2)  # (f, 6, n, B)
+    z = [lines[None, :, i] for i in range(3)]  # (1, n, B)
+    d = [points[:, None, i] - lines[None, :, 3 + i] for i in range(3)]  # (f, n, B)
+    lin = [z[1] * d[2] - z[2] * d[1], z[2] * d[0] - z[0] * d[2], z[0] * d[1] - z[1] * d[0]]
+    ang = [jnp.broadcast_to(zi, lin[0].shape) for zi in z]
+    hinge = np.asarray(chain.revolute)[None, :, None]
+    if not hinge.all():
+        lin = [jnp.where(hinge, li, zi) for li, zi in zip(lin, ang, strict=True)]
+        ang = [jnp.where(hinge, zi, 0.0) for zi in ang]
+    rows = lin + ang
+    moved = (np.arange(n)[None, :] <= np.arange(first, first + f)[:, None])[:, :, None]
+    if not moved.all():
+        rows = [jnp.where(moved, r, 0.0) for r in rows]
+    return jnp.stack(rows, 1)
 
 
-def _spatial_frames(chain: SpatialChain, q):
-    """Rotations (3, 3, B) and positions (3, B) of the n+1 frames, batch axis last.
+def _spatial_frames(chain: SpatialChain, q, out=()):
+    """The joint recursion, batch axis last: per-joint outputs and the end-effector frame.
 
-    The batch axis is last so that every slice the kernel takes is contiguous and
-    every operation is a fused elementwise loop over the batch; 3x3 products are
-    written as three broadcast products rather than small matrix multiplications,
-    which XLA's CPU backend runs slowly when batched.
+    **Arguments:**
+
+    - `chain`: the chain; `q`: (..., n) joint values.
+    - `out`: what to keep per joint: ``"x"`` its frame [R | p] (3, 4, B), ``"lines"`` its
+      world axis and anchor (z, p) (6, B).
+
+    **Returns:** a tuple with one (n, ...) array per entry of `out`, and the end
+    effector's [R | p] (3, 4, B), B being the flattened batch.
+
+    The recursion is a `lax.scan` over the joints, so every joint's frame is stored
+    once and read by the next step: unrolled, XLA's CPU fusion recomputes the chain
+    of products inside each consumer (up to 15 times per level), and compiles much
+    longer. Each step is one elementwise loop over (3, 4, B) rows.
     """
     ranks = {"A_rot": 3, "A_pos": 2, "axes": 2, "refs": 1, "limits": 2}
     stacked = [
@@ -174,38 +277,37 @@ def _spatial_frames(chain: SpatialChain, q):
         )
     n = chain.dof
     dt = jnp.result_type(q, chain.A_pos)
-    qt = q.astype(dt).reshape((-1, n)).T  # (n, B)
-    a_rot = chain.A_rot.astype(dt)
+    theta = q.astype(dt).reshape((-1, n)).T - chain.refs.astype(dt)[:, None]  # (n, B)
+    size = theta.shape[1]
     a_pos = chain.A_pos.astype(dt)
-    axes = chain.axes.astype(dt)
-    refs = chain.refs.astype(dt)
-    size = qt.shape[1]
-    rots, poss = [], []
-    rot = pos = None
-    for k, kind in enumerate(chain.joints):
-        theta = qt[k] - refs[k]
-        if kind == "R":
-            # A R(axis, theta) = C1 + (A - C1) cos(theta) + C2 sin(theta)   (Rodrigues)
-            x, y, z = axes[k]
-            skew = jnp.stack(
-                [jnp.stack([0 * x, -z, y]), jnp.stack([z, 0 * x, -x]), jnp.stack([-y, x, 0 * x])]
-            )
-            c1 = a_rot[k] @ jnp.outer(axes[k], axes[k])
-            c2 = a_rot[k] @ skew
-            c, s = jnp.cos(theta), jnp.sin(theta)
-            local = c1[..., None] + (a_rot[k] - c1)[..., None] * c + c2[..., None] * s
-        else:
-            local = jnp.broadcast_to(a_rot[k][..., None], (3, 3, size))
-        if rot is None:
-            pos = jnp.broadcast_to(a_pos[k][:, None], (3, size))
-            rot = local
-        else:
-            pos = pos + _matvec(rot, a_pos[k])
-            rot = _matmul(rot, local)
-        if kind == "P":
-            pos = pos + _matvec(rot, axes[k]) * theta
-        rots.append(rot)
-        poss.append(pos)
-    poss.append(pos + _matvec(rot, a_pos[n]))
-    rots.append(_matmul(rot, a_rot[n][..., None]))
-    return rots, poss
+    c0, c1, c2, w = _joint_constants(chain, dt)
+    sin, cos = _sincos(theta)  # once for all joints, stored: not recomputed per entry
+    slides = "P" in chain.joints
+
+    def step(x, xs):
+        rot = (
+            xs["c1"][..., None] + xs["c0"][..., None] * xs["cos"] + xs["c2"][..., None] * xs["sin"]
+        )
+        shift = xs["pos"][:, None]
+        shift = (
+            shift + xs["w"][:, None] * xs["theta"] if slides else jnp.broadcast_to(shift, (3, size))
+        )
+        x = _compose(x, jnp.concatenate([rot, shift[:, None]], 1))
+        ys = []
+        for kind in out:
+            if kind == "x":
+                ys.append(x)
+            else:
+                z = sum(x[:, m] * xs["axis"][m] for m in range(3))
+                ys.append(jnp.concatenate([z, x[:, 3]]))
+        return x, tuple(ys)
+
+    xs = dict(c0=c0, c1=c1, c2=c2, pos=a_pos[:n], sin=sin, cos=cos)
+    if slides:
+        xs.update(w=w, theta=theta)
+    if "lines" in out:
+        xs["axis"] = chain.axes.astype(dt)
+    x0 = jnp.broadcast_to(np.eye(3, 4, dtype=dt)[..., None], (3, 4, size))
+    x, ys = jax.lax.scan(step, x0, xs)
+    end = jnp.concatenate([chain.A_rot[n].astype(dt), a_pos[n][:, None]], 1)
+    return ys, _compose(x, end[..., None])
