@@ -217,21 +217,24 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     lanes = _lane_count(size)
     # every seed gets max_iters steps; moving on to a seed costs one evaluation more
     budget = (max_iters + 1) * (opts.restarts + 1)
-    idx = jnp.arange(lanes)
-    q = project(q0[:lanes])
-    e, jac, h = evaluate(q, target[:lanes])
+    # the slots start empty and load their first targets in the loop's first iteration,
+    # so the kernel appears once in the compiled program (compiles take half as long)
+    e_shape, jac_shape, _ = jax.eval_shape(evaluate, q0[:lanes], target[:lanes])
     zeros = jnp.zeros(lanes, jnp.int32)
     state = dict(
-        idx=idx, q=q, e=e, jac=jac, h=h, lam=first_lam(jac), stuck=jnp.zeros(lanes, bool),
-        it=zeros, it_seed=zeros, seed=zeros, best_q=q,
-        best_h=jnp.where(jnp.isnan(h), jnp.inf, h), best_e=e, next=jnp.int32(lanes),
-        out_q=jnp.zeros_like(q0), out_e=jnp.zeros((size,) + e.shape[1:], dt),
-        out_it=jnp.zeros(size, jnp.int32),
+        idx=jnp.arange(lanes), q=q0[:lanes], e=jnp.zeros(e_shape.shape, dt),
+        jac=jnp.zeros(jac_shape.shape, dt), h=jnp.full(lanes, jnp.inf, dt),
+        lam=jnp.ones(lanes, dt), stuck=jnp.zeros(lanes, bool), it=zeros, it_seed=zeros,
+        seed=zeros, best_q=q0[:lanes], best_h=jnp.full(lanes, jnp.inf, dt),
+        best_e=jnp.zeros(e_shape.shape, dt), next=jnp.int32(lanes),
+        load=jnp.ones(lanes, bool), out_q=jnp.zeros_like(q0),
+        out_e=jnp.zeros((size,) + e_shape.shape[1:], dt), out_it=jnp.zeros(size, jnp.int32),
     )  # fmt: skip
 
     def finished(s):
         last = (s["seed"] >= opts.restarts) & attempt_over(s)
-        return (s["idx"] < size) & (converged(s["e"]) | last | (s["it"] >= budget))
+        done = converged(s["e"]) | last | (s["it"] >= budget)
+        return (s["idx"] < size) & ~s["load"] & done
 
     def body(s):
         # 1. slots whose target is finished store the answer and take the next target
@@ -243,7 +246,7 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
         out_it = s["out_it"].at[slot].set(s["it"], mode="drop")
         nxt = s["next"] + jnp.cumsum(fin) - 1
         idx = jnp.where(fin, jnp.minimum(nxt, size), s["idx"])
-        refill = fin & (idx < size)
+        refill = (fin & (idx < size)) | s["load"]  # a new target in the slot
         # 2. slots whose attempt stalled move on to their next seed
         reseed = ~fin & attempt_over(s) & (s["seed"] < opts.restarts)
         seed = jnp.where(refill, 0, jnp.where(reseed, s["seed"] + 1, s["seed"]))
@@ -297,6 +300,7 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
             best_h=jnp.where(improved, h, best_h),
             best_e=_where(improved, e, _where(refill, e, s["best_e"])),
             next=s["next"] + jnp.sum(fin, dtype=jnp.int32),
+            load=jnp.zeros_like(s["load"]),
             out_q=out_q,
             out_e=out_e,
             out_it=out_it,
@@ -453,8 +457,8 @@ def ik(
       element stops iterating once its errors are under `tol`.
     - `max_iters`: iterations per seed; default 100 ("lm") or 2000 ("gd").
     - `step`: the gradient-descent step size alpha; default adaptive (a safe first step
-      1 / (2 |J|_F^2), grown by 1.2 after a step that lowers the cost and halved after
-      one that does not). With a fixed `step`, every step is taken, as in the course.
+      1 / (2 |J|_F^2), then Barzilai-Borwein step sizes, halved after a step that does not
+      lower the cost). With a fixed `step`, every step is taken, as in the course.
     - `limits`: keep joints within `chain.limits` (steps are projected onto them) and
       count a solution outside them as a failure.
     - `chunk_size`: solve C targets at a time (bounded memory, same results).
