@@ -5,10 +5,11 @@ An R joint turns its frame by ``q_i + offsets[i]``; a P joint slides its frame
 by ``q_i`` along the incoming x axis turned by ``offsets[i]``; then link i+1
 runs ``link_lengths[i]`` along the frame's x axis.
 
-The kernels need neither matrices nor a scan: the frame angles are a running
-sum, the positions a running sum of link vectors. Joints are unrolled in
-Python (n is static), which keeps every operation batch-major and elementwise,
-the layout XLA fuses best on CPU (see ``bench/bench_fk.py``).
+The kernels need no 3x3 or 4x4 products and no scan: the frame angles are a
+running sum of the joint turns, the positions a running sum of link vectors,
+both taken as products with constant triangular matrices over a joint-major
+layout; sines and cosines come from the vectorizable `_spatial._sincos` (see
+``bench/bench_fk.py``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 
 from . import _validate as v
 from ._errors import JaxkinError
+from ._spatial import _sincos
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,34 +114,57 @@ jax.tree_util.register_dataclass(
 
 
 def _planar_frames(chain: PlanarChain, q):
-    """Lists of n+1 arrays (x, y, theta), each of shape (...,)."""
+    """Frame coordinates (x, y, theta), each an (n+1, ...) array: x[i] is frame i.
+
+    The angles are running sums of the joint turns and the positions running sums
+    of the link vectors. Both sums are products with constant 0/1 triangular
+    matrices, taken joint-major (joints first, the flattened batch last): on XLA's
+    CPU backend this beats unrolled per-joint columns (whose fusions recompute the
+    sines and cosines of every earlier joint) and ``cumsum`` (a slow reduce-window),
+    as ``python bench/bench_fk.py --kernels`` measures.
+    """
     dt = jnp.result_type(q, chain.link_lengths)
     base = chain.base.astype(dt)
     lengths = chain.link_lengths.astype(dt)
     offsets = chain.offsets.astype(dt)
     q = q.astype(dt)
-    bx, by, bth = base[..., 0], base[..., 1], base[..., 2]
-    zero = jnp.zeros(jnp.broadcast_shapes(q.shape[:-1], lengths.shape[:-1], base.shape[:-1]), dt)
-    px, py, th = bx + zero, by + zero, bth + zero
-    xs, ys, ths = [], [], []
-    for i, kind in enumerate(chain.joints):
-        qi = q[..., i]
-        if kind == "R":
-            th = th + qi + offsets[..., i]
-            c, s = jnp.cos(th), jnp.sin(th)
-        else:
-            # the frame turns by the offset, then slides along its new x axis
-            th = th + offsets[..., i]
-            c, s = jnp.cos(th), jnp.sin(th)
-            px, py = px + qi * c, py + qi * s
-        xs.append(px)
-        ys.append(py)
-        ths.append(th)
-        px, py = px + lengths[..., i] * c, py + lengths[..., i] * s
-    xs.append(px)
-    ys.append(py)
-    ths.append(th)
-    return xs, ys, ths
+    n = chain.dof
+    revolute = chain.revolute
+    batch = jnp.broadcast_shapes(
+        q.shape[:-1], lengths.shape[:-1], offsets.shape[:-1], base.shape[:-1]
+    )
+
+    def rows(a, k):  # (..., k) -> (k, m), the batch flattened and last
+        return jnp.broadcast_to(a, batch + (k,)).reshape(-1, k).T
+
+    def column(a):  # a (..., k) chain array -> (k, 1), or (k, m) when the chain is batched
+        return a[:, None] if a.ndim == 1 else rows(a, a.shape[-1])
+
+    hi = jax.lax.Precision.HIGHEST  # exact float32 sums on GPUs too (no TF32)
+    # th_i = base angle + offsets up to i + the R joints' q up to i
+    lower = np.tril(np.ones((n, n)))
+    turns = jnp.asarray(lower * revolute, dt)
+    qflat = jnp.broadcast_to(q, batch + (n,)).reshape(-1, n)
+    # contracting q's joint axis yields the joint-major (n, m) layout without a transpose
+    th = jax.lax.dot_general(turns, qflat, (((1,), (1,)), ((), ())), precision=hi)
+    th = th + column(base[..., 2:3] + jnp.cumsum(offsets, axis=-1))
+    s, c = _sincos(th)
+    # link i runs along frame i's x axis; a P joint also slides that far before it
+    slide = rows(jnp.where(revolute, 0.0, q), n)
+    reach = column(lengths) if revolute.all() else column(lengths) + slide
+    before = jnp.asarray(np.tril(np.ones((n + 1, n)), -1), dt)  # p_i sums links j < i
+    x = jnp.matmul(before, reach * c, precision=hi) + column(base[..., 0:1])
+    y = jnp.matmul(before, reach * s, precision=hi) + column(base[..., 1:2])
+    if not revolute.all():
+        zero = jnp.zeros_like(x[:1])
+        x = x + jnp.concatenate([slide * c, zero])
+        y = y + jnp.concatenate([slide * s, zero])
+    th = jnp.concatenate([th, th[-1:]])  # the tip keeps the last frame's angle
+
+    def unflatten(a):
+        return a.reshape((n + 1,) + batch)
+
+    return unflatten(x), unflatten(y), unflatten(th)
 
 
 def planar(
