@@ -88,10 +88,15 @@ class Timing:
 def compile_jit(f: Callable, *args) -> tuple[Callable, float]:
     """`jax.jit(f)` lowered and compiled for `args`; returns (compiled, seconds).
 
-    The seconds cover tracing, lowering and XLA compilation.
+    The seconds cover tracing, lowering and XLA compilation. `f` is wrapped in a
+    new function first, so that jax's cache of earlier traces of `f` is not used.
     """
+
+    def fresh(*a):
+        return f(*a)
+
     start = time.perf_counter()
-    compiled = jax.jit(f).lower(*args).compile()
+    compiled = jax.jit(fresh).lower(*args).compile()
     return compiled, time.perf_counter() - start
 
 
