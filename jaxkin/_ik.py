@@ -218,7 +218,7 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     # every seed gets max_iters steps; moving on to a seed costs one evaluation more
     budget = (max_iters + 1) * (opts.restarts + 1)
     # the slots start empty and load their first targets in the loop's first iteration,
-    # so the kernel appears once in the compiled program (compiles take half as long)
+    # so the kernel appears once in the compiled program, not twice
     e_shape, jac_shape, _ = jax.eval_shape(evaluate, q0[:lanes], target[:lanes])
     zeros = jnp.zeros(lanes, jnp.int32)
     state = dict(
