@@ -118,8 +118,15 @@ def _cross(a, b):
 
 def _homogeneous(x):
     """(..., 3, 4, B) rows [R | p] -> (..., 4, 4, B), with the row (0, 0, 0, 1) below."""
-    last = jnp.zeros(x.shape[:-3] + (1, 4, x.shape[-1]), x.dtype).at[..., 0, 3, :].set(1.0)
+    last = jnp.broadcast_to(_unit_row(x.dtype), x.shape[:-3] + (1, 4, x.shape[-1]))
     return jnp.concatenate([x, last], -3)
+
+
+def _unit_row(dtype):
+    """The row (0, 0, 0, 1) as a (1, 4, 1) literal: no scatter to compile."""
+    row = np.zeros((1, 4, 1), dtype)
+    row[0, 3, 0] = 1.0
+    return row
 
 
 def _compose(x, t):
@@ -128,18 +135,18 @@ def _compose(x, t):
     Written as four broadcast products: one elementwise loop over (3, 4, B), no
     small matrix products (which XLA's CPU backend runs slowly when batched).
     """
-    last = np.zeros((1, 4, 1), x.dtype)
-    last[0, 3, 0] = 1.0
-    return sum(x[:, m, None, :] * t[m][None] for m in range(3)) + x[:, 3, None, :] * last
+    last = x[:, 3, None, :] * _unit_row(x.dtype)
+    return sum(x[:, m, None, :] * t[m][None] for m in range(3)) + last
 
 
 @jax.custom_jvp
 def _sincos(x):
     """(sin x, cos x), vectorizable: XLA's CPU backend calls scalar libm for jnp.sin/cos.
 
-    Cody-Waite reduction by pi/2, then Cephes' minimax polynomials on [-pi/4, pi/4]:
-    within 2 ulp of the correctly rounded values for |x| < 1e4 (float32) and
-    |x| < 1e6 (float64), far beyond any joint range.
+    Cody-Waite reduction by pi/2, then Cephes' minimax polynomials on [-pi/4, pi/4].
+    Measured against long-double references: within 1.6 ulp for |x| < 7, and an
+    absolute error under 0.8 eps (float eps) for |x| < 1e4 (float32) or 1e6 (float64).
+    The derivative is defined as (cos x, -sin x) of the same values.
     """
     k = jnp.round(x * (2 / np.pi))
     if x.dtype == jnp.float32:
@@ -204,8 +211,9 @@ def _joint_constants(chain, dt):
     """Per joint, the local transform [L | l] = c1 + c0 cos(t) + c2 sin(t) | A_pos + w t.
 
     A hinge: A R(a, t) = A a a^T + (A - A a a^T) cos t + A [a]x sin t (Rodrigues), w = 0;
-    a slide: L = A, w = A a. Returns c0, c1, c2 (n, 3, 3) and w (n, 3), computed with
-    elementwise products (no tiny dots) and differentiable in the chain's geometry.
+    a slide: L = A, w = A a. Returns the table (n, 3, 3, 3) of c1, c0, c2 (one array,
+    so one compiled kernel) and w (n, 3), computed with elementwise products (no tiny
+    dots) and differentiable in the chain's geometry.
     """
     a_rot = chain.A_rot[:-1].astype(dt)
     ax = chain.axes.astype(dt)
@@ -216,12 +224,10 @@ def _joint_constants(chain, dt):
     r0, r1, r2 = a_rot[:, :, 0], a_rot[:, :, 1], a_rot[:, :, 2]
     c2 = jnp.stack([r1 * z - r2 * y, r2 * x - r0 * z, r0 * y - r1 * x], -1)  # column j: A (a x e_j)
     h = hinge[:, None, None]
-    return (
-        jnp.where(h, a_rot - c1, 0.0),
-        jnp.where(h, c1, a_rot),
-        jnp.where(h, c2, 0.0),
-        jnp.where(hinge[:, None], 0.0, a_ax),
+    table = jnp.stack(
+        [jnp.where(h, c1, a_rot), jnp.where(h, a_rot - c1, 0.0), jnp.where(h, c2, 0.0)], 1
     )
+    return table, jnp.where(hinge[:, None], 0.0, a_ax)
 
 
 def _geometric_jacobian(chain, lines, points, first):
@@ -280,14 +286,13 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     theta = q.astype(dt).reshape((-1, n)).T - chain.refs.astype(dt)[:, None]  # (n, B)
     size = theta.shape[1]
     a_pos = chain.A_pos.astype(dt)
-    c0, c1, c2, w = _joint_constants(chain, dt)
+    table, w = _joint_constants(chain, dt)
     sin, cos = _sincos(theta)  # once for all joints, stored: not recomputed per entry
     slides = "P" in chain.joints
 
     def step(x, xs):
-        rot = (
-            xs["c1"][..., None] + xs["c0"][..., None] * xs["cos"] + xs["c2"][..., None] * xs["sin"]
-        )
+        c = xs["table"][..., None]  # (3, 3, 3, 1): c1, c0, c2
+        rot = c[0] + c[1] * xs["cos"] + c[2] * xs["sin"]
         shift = xs["pos"][:, None]
         shift = (
             shift + xs["w"][:, None] * xs["theta"] if slides else jnp.broadcast_to(shift, (3, size))
@@ -302,7 +307,7 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
                 ys.append(jnp.concatenate([z, x[:, 3]]))
         return x, tuple(ys)
 
-    xs = dict(c0=c0, c1=c1, c2=c2, pos=a_pos[:n], sin=sin, cos=cos)
+    xs = dict(table=table, pos=a_pos[:n], sin=sin, cos=cos)
     if slides:
         xs.update(w=w, theta=theta)
     if "lines" in out:
