@@ -109,11 +109,9 @@ def _batch_first(x, batch):
     return jnp.moveaxis(x, -1, 0).reshape(batch + x.shape[:-1])
 
 
-def _cross(a, b):
-    """Cross product along axis -2: (..., 3, B)."""
-    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
-    b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
-    return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -2)
+def _at(x, i, axis, keep=False):
+    """Entry i of x along axis: `lax.index_in_dim`, far cheaper to trace than x[..., i, ...]."""
+    return jax.lax.index_in_dim(x, i, axis, keepdims=keep)
 
 
 def _homogeneous(x):
@@ -135,8 +133,8 @@ def _compose(x, t):
     Written as four broadcast products: one elementwise loop over (3, 4, B), no
     small matrix products (which XLA's CPU backend runs slowly when batched).
     """
-    last = x[:, 3, None, :] * _unit_row(x.dtype)
-    return sum(x[:, m, None, :] * t[m][None] for m in range(3)) + last
+    last = _at(x, 3, 1, keep=True) * _unit_row(x.dtype)
+    return sum(_at(x, m, 1, keep=True) * _at(t, m, 0, keep=True) for m in range(3)) + last
 
 
 @jax.custom_jvp
@@ -218,10 +216,10 @@ def _joint_constants(chain, dt):
     a_rot = chain.A_rot[:-1].astype(dt)
     ax = chain.axes.astype(dt)
     hinge = np.asarray(chain.revolute)
-    a_ax = sum(a_rot[:, :, m] * ax[:, m, None] for m in range(3))  # (n, 3): A a
+    r0, r1, r2 = (_at(a_rot, m, 2) for m in range(3))  # columns (n, 3)
+    x, y, z = (_at(ax, m, 1, keep=True) for m in range(3))  # (n, 1)
+    a_ax = r0 * x + r1 * y + r2 * z  # (n, 3): A a
     c1 = a_ax[:, :, None] * ax[:, None, :]
-    x, y, z = ax[:, 0, None], ax[:, 1, None], ax[:, 2, None]
-    r0, r1, r2 = a_rot[:, :, 0], a_rot[:, :, 1], a_rot[:, :, 2]
     c2 = jnp.stack([r1 * z - r2 * y, r2 * x - r0 * z, r0 * y - r1 * x], -1)  # column j: A (a x e_j)
     h = hinge[:, None, None]
     table = jnp.stack(
@@ -238,8 +236,8 @@ def _geometric_jacobian(chain, lines, points, first):
     """
     n = chain.dof
     f = points.shape[0]
-    z = [lines[None, :, i] for i in range(3)]  # (1, n, B)
-    d = [points[:, None, i] - lines[None, :, 3 + i] for i in range(3)]  # (f, n, B)
+    z = [_at(lines, i, 1)[None] for i in range(3)]  # (1, n, B)
+    d = [_at(points, i, 1)[:, None] - _at(lines, 3 + i, 1)[None] for i in range(3)]  # (f, n, B)
     lin = [z[1] * d[2] - z[2] * d[1], z[2] * d[0] - z[0] * d[2], z[0] * d[1] - z[1] * d[0]]
     ang = [jnp.broadcast_to(zi, lin[0].shape) for zi in z]
     hinge = np.asarray(chain.revolute)[None, :, None]
@@ -291,7 +289,7 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     slides = "P" in chain.joints
 
     def step(x, xs):
-        c = xs["table"][..., None]  # (3, 3, 3, 1): c1, c0, c2
+        c = [_at(xs["table"], i, 0)[..., None] for i in range(3)]  # c1, c0, c2: (3, 3, 1)
         rot = c[0] + c[1] * xs["cos"] + c[2] * xs["sin"]
         shift = xs["pos"][:, None]
         shift = (
@@ -303,8 +301,8 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
             if kind == "x":
                 ys.append(x)
             else:
-                z = sum(x[:, m] * xs["axis"][m] for m in range(3))
-                ys.append(jnp.concatenate([z, x[:, 3]]))
+                z = sum(_at(x, m, 1) * _at(xs["axis"], m, 0) for m in range(3))
+                ys.append(jnp.concatenate([z, _at(x, 3, 1)]))
         return x, tuple(ys)
 
     xs = dict(table=table, pos=a_pos[:n], sin=sin, cos=cos)
