@@ -264,9 +264,11 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     effector's [R | p] (3, 4, B), B being the flattened batch.
 
     The recursion is a `lax.scan` over the joints, so every joint's frame is stored
-    once and read by the next step: unrolled, XLA's CPU fusion recomputes the chain
-    of products inside each consumer (up to 15 times per level), and compiles much
-    longer. Each step is one elementwise loop over (3, 4, B) rows.
+    once and read by the next step. Unrolled, XLA's CPU fusion recomputed the chain of
+    products inside each consumer fusion (in the optimized HLO: every output row
+    re-ran the whole chain, and sin/cos ran once per matrix entry), which made the
+    Panda's pose and Jacobian 10-20x slower at batch 1e3-1e4 and its compile 3-5x
+    longer (``bench/bench_kernels.py``). Each step is one elementwise loop over (3, 4, B) rows.
     """
     ranks = {"A_rot": 3, "A_pos": 2, "axes": 2, "refs": 1, "limits": 2}
     stacked = [
