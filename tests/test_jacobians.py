@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from planar_specs import PLANAR_SPECS
 
 import jaxkin as jk
 
@@ -36,19 +37,7 @@ def fk(chain, q):
     return np.asarray(EVERYTHING(chain, q)["fk"])
 
 
-PLANAR = {
-    "RRR": dict(lengths=[1.0, 0.8, 0.5], joints="RRR"),
-    "RPR": dict(lengths=[0.7, 0.3, 0.4], joints="RPR", offsets=[0.2, -0.6, 0.1]),
-    "PRP": dict(
-        lengths=[0.5, 1.2, 0.2], joints="PRP", offsets=[1.0, 0.0, -0.4], base=[0.3, -1.0, 0.7]
-    ),
-    "PPRRP": dict(
-        lengths=[0.0, 0.6, 0.9, 0.3, 0.25],
-        joints="PPRRP",
-        offsets=[0.0, 1.5707963, -0.3, 0.2, 0.9],
-        base=[-0.5, 0.25, -2.0],
-    ),
-}
+PLANAR = PLANAR_SPECS
 
 
 def spec_arrays(spec, dtype=np.float64):
