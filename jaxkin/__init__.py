@@ -2,9 +2,16 @@
 
 ``import jaxkin as jk``. The simulator (MuJoCo) and the plots (matplotlib) load
 only when used.
+
+Submodules: ``jk.analytic`` (closed-form IK), ``jk.traj`` (trajectories),
+``jk.sim`` (MuJoCo MJX replay), ``jk.plot`` (figures) and ``jk.io`` (waypoint
+files). ``jk.sim``, ``jk.plot`` and ``jk.io`` are imported on first use.
 """
 
+import importlib as _importlib
+
 from . import analytic as analytic
+from . import traj as traj
 from ._errors import JaxkinError as JaxkinError
 from ._ik import IKResult as IKResult
 from ._ik import ik as ik
@@ -20,6 +27,20 @@ from ._spatial import SpatialChain as SpatialChain
 
 __version__ = "0.1.0"
 
+_LAZY_SUBMODULES = ("io", "plot", "sim")
+
+
+def __getattr__(name):
+    # jk.sim needs MuJoCo and jk.plot matplotlib: load them only when asked for
+    if name in _LAZY_SUBMODULES:
+        return _importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'jaxkin' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY_SUBMODULES))
+
+
 __all__ = [
     "IKResult",
     "JaxkinError",
@@ -33,5 +54,9 @@ __all__ = [
     "jacobians",
     "joint_torques",
     "load",
+    "io",
     "planar",
+    "plot",
+    "sim",
+    "traj",
 ]

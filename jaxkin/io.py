@@ -1,0 +1,3 @@
+"""Reading waypoint files (.npz, .csv, MATLAB .mat)."""
+
+__all__: list[str] = []
