@@ -24,6 +24,8 @@ class Replay:
             actually applied during tick k, after clipping at the limits.
         ee: (T, d) the measured end-effector position (d = 2 planar, 3 spatial), meters.
         ee_cmd: (T, d) the commanded end-effector position, meters.
+        tau_limit: (n,) the torque limit of each joint (inf where unlimited), so a
+            plot can mark where `tau` saturates.
     """
 
     t: jax.Array
@@ -33,8 +35,11 @@ class Replay:
     tau: jax.Array
     ee: jax.Array
     ee_cmd: jax.Array
+    tau_limit: jax.Array
 
 
 jax.tree_util.register_dataclass(
-    Replay, data_fields=["t", "q_cmd", "q", "qd", "tau", "ee", "ee_cmd"], meta_fields=[]
+    Replay,
+    data_fields=["t", "q_cmd", "q", "qd", "tau", "ee", "ee_cmd", "tau_limit"],
+    meta_fields=[],
 )
