@@ -23,6 +23,7 @@ from ._kinematics import joint_torques as joint_torques
 from ._load import load as load
 from ._planar import PlanarChain as PlanarChain
 from ._planar import planar as planar
+from ._shard import shard_batch as shard_batch
 from ._spatial import SpatialChain as SpatialChain
 
 __version__ = "0.1.0"
@@ -56,6 +57,7 @@ __all__ = [
     "load",
     "io",
     "planar",
+    "shard_batch",
     "plot",
     "sim",
     "traj",
