@@ -10,10 +10,12 @@ unchanged on a GPU.
 from __future__ import annotations
 
 import argparse
+import glob
 import os
 import platform
 import statistics
 import sys
+import sysconfig
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -155,6 +157,29 @@ def time_interleaved(
         name: Timing(None, min(ts), statistics.median(ts), len(ts), min(cpus[name]))
         for name, ts in times.items()
     }
+
+
+PANDA_TAIL = "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
+
+
+def panda_urdf() -> str:
+    """The Franka Panda URDF: ``$JAXKIN_PANDA_URDF``, else example-robot-data's (no download).
+
+    The variable serves machines without example-robot-data (the GPU machine, where a copy
+    of the file travels with the working tree).
+    """
+    path = os.environ.get("JAXKIN_PANDA_URDF")
+    if path:
+        if not os.path.isfile(path):
+            raise SystemExit(f"JAXKIN_PANDA_URDF={path!r}: no such file")
+        return path
+    for root in {sysconfig.get_paths()["purelib"], *sys.path}:
+        hits = glob.glob(os.path.join(root, PANDA_TAIL))
+        if hits:
+            return hits[0]
+    raise SystemExit(
+        "no Panda URDF: pip install example-robot-data, or set JAXKIN_PANDA_URDF to its path"
+    )
 
 
 def _size(text: str) -> int:

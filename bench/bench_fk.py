@@ -23,12 +23,10 @@ Sections (every comparison runs in this one process, the calls taken in turn):
 from __future__ import annotations
 
 import functools
-import glob
 import json
 import os
 import subprocess
 import sys
-import sysconfig
 import time
 
 import jax
@@ -41,6 +39,7 @@ from _common import (  # noqa: E402
     compile_jit,
     fmt_rate,
     fmt_seconds,
+    panda_urdf,
     print_environment,
     print_table,
     time_interleaved,
@@ -52,17 +51,6 @@ from jaxkin._spatial import _sincos  # noqa: E402
 
 SECTIONS = ("planar", "spatial", "first-call", "throughput", "kernels")
 DEFAULT = ("planar", "spatial", "first-call", "throughput")
-
-
-def panda_urdf() -> str:
-    """The Franka Panda URDF shipped in the example-robot-data wheel (no download)."""
-    roots = {sysconfig.get_paths()["purelib"], *sys.path}
-    tail = "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
-    for root in roots:
-        hits = glob.glob(os.path.join(root, tail))
-        if hits:
-            return hits[0]
-    raise SystemExit("example-robot-data is not installed (pip install example-robot-data)")
 
 
 def random_q(chain, batch: int, dtype=np.float32, seed: int = 0) -> np.ndarray:
@@ -265,6 +253,9 @@ def section_throughput(args):
             for batch in args.sizes:
                 q = jnp.asarray(random_q(arm, batch))
                 t = time_jit(f, arm, q, runs=args.runs)
+                # the least memory traffic a kernel can have: read q once, write the outputs
+                out = jax.eval_shape(f, arm, q)
+                moved = q.nbytes + sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(out))
                 rows.append(
                     [
                         model,
@@ -274,12 +265,22 @@ def section_throughput(args):
                         fmt_seconds(t.best_s),
                         fmt_seconds(t.median_s),
                         fmt_rate(batch / t.best_s),
+                        f"{moved / t.best_s / 1e9:.3g}",
                     ]
                 )
                 print(" | ".join(rows[-1]), flush=True)
     print()
     print_table(
-        ["model", "function", "batch", "compile", "best", "median", "configs/s (best)"],
+        [
+            "model",
+            "function",
+            "batch",
+            "compile",
+            "best",
+            "median",
+            "configs/s (best)",
+            "GB/s (q in + out)",
+        ],
         rows,
         title="throughput, float32, jitted public functions",
     )

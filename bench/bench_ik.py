@@ -4,12 +4,16 @@ The problem (the IK issue's): a Franka Panda (example-robot-data's URDF, end lin
 panda_link8), N target poses from fk of random in-limit configurations, random
 in-limit starting guesses; success = position error < 1 mm and rotation error
 < 1 degree with the joints inside their limits, judged for every solver by the
-same independent fk (C MuJoCo's ``mj_kinematics``). The peers (roboticstoolbox's
-C++ ``ik_LM`` in a loop, pytorch_kinematics' batched ``PseudoInverseIK``) run in
-their own venv (``bash bench/peers/setup.sh``), called from here on the same
-problem file. Also: planar 3R with many position targets (targets per second).
+same independent fk (NumPy, read from the URDF: bench/peers/run_peers.py's
+``UrdfChain``). The peers (roboticstoolbox's C++ ``ik_LM`` in a loop,
+pytorch_kinematics' batched ``PseudoInverseIK``) run in their own venv
+(``bash bench/peers/setup.sh``), called from here on the same problem file. Also: planar 3R
+with many position targets (targets per second).
 
-    .venv/bin/python bench/bench_ik.py [--n 1000] [--sizes 1e4,1e6] [--no-peers]
+    .venv/bin/python bench/bench_ik.py [--n 1000,1e6] [--sizes 1e4,1e6] [--no-peers]
+
+On the GPU machine (bench/README.md): ``--peers ptk --ptk-device cuda --ptk-dtype float32
+--ptk-retries 10,32 --peers-python python3``.
 """
 
 from __future__ import annotations
@@ -17,14 +21,20 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import sysconfig
 import tempfile
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import arg_parser, fmt_rate, fmt_seconds, print_environment, print_table
+from _common import (
+    arg_parser,
+    fmt_rate,
+    fmt_seconds,
+    panda_urdf,
+    print_environment,
+    print_table,
+)
 
 import jaxkin as jk
 
@@ -33,64 +43,55 @@ PEERS_PY = os.path.join(HERE, ".peers", "bin", "python")
 POS_TOL, ROT_TOL = 1e-3, np.deg2rad(1.0)
 
 
-def panda_urdf() -> str:
-    root = sysconfig.get_paths()["purelib"]
-    return os.path.join(
-        root, "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
-    )
+sys.path.insert(0, os.path.join(HERE, "peers"))
+from run_peers import UrdfChain  # noqa: E402  (NumPy fk from the URDF: imports no jax)
 
 
-def judge(model, body: int, q: np.ndarray, targets: np.ndarray, lo, hi, slack=1e-6):
-    """Success per target by C MuJoCo's fk: (success, pos_err, rot_err)."""
-    import mujoco
-
-    data = mujoco.MjData(model)
-    pos = np.empty(len(q))
-    rot = np.empty(len(q))
-    for i, qi in enumerate(np.asarray(q, np.float64)):
-        data.qpos[: len(qi)] = qi
-        mujoco.mj_kinematics(model, data)
-        pos[i] = np.linalg.norm(data.xpos[body] - targets[i, :3, 3])
-        rel = targets[i, :3, :3] @ data.xmat[body].reshape(3, 3).T
-        rot[i] = np.arccos(np.clip((np.trace(rel) - 1.0) / 2.0, -1.0, 1.0))
+def judge(chain, q, targets, lo, hi, slack=1e-6):
+    """Success per target by an independent NumPy fk of the URDF: (success, pos, rot)."""
+    pos, rot = _pose_errors(chain.fk(np.asarray(q, np.float64)), targets)
     q = np.asarray(q, np.float64)
-    inside = np.all((q >= lo - slack) & (q <= hi + slack), -1)
+    inside = np.all((q >= lo - slack) & (q <= hi + slack), -1) & np.all(np.isfinite(q), -1)
     return (pos < POS_TOL) & (rot < ROT_TOL) & inside, pos, rot
 
 
-def run_peers(problem_path: str, out_path: str) -> dict | None:
-    if not os.path.exists(PEERS_PY):
-        print(f"peers: not installed ({PEERS_PY} missing); run `bash bench/peers/setup.sh`\n")
+def _pose_errors(T, target):
+    pos = np.linalg.norm(T[:, :3, 3] - target[:, :3, 3], axis=-1)
+    rel = np.swapaxes(target[:, :3, :3], -1, -2) @ T[:, :3, :3]
+    w = np.stack(
+        [rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], -1
+    )
+    rot = np.arctan2(np.linalg.norm(w, axis=-1) / 2, (np.trace(rel, axis1=1, axis2=2) - 1) / 2)
+    return pos, rot
+
+
+def run_peers(args, problem_path: str, out_path: str, retries: int) -> dict | None:
+    python = args.peers_python
+    if not os.path.exists(python):
+        print(f"peers: not installed ({python} missing); run `bash bench/peers/setup.sh`\n")
         return None
-    cmd = [PEERS_PY, os.path.join(HERE, "peers", "run_peers.py"), "--problem", problem_path]
-    proc = subprocess.run(cmd + ["--out", out_path], capture_output=True, text=True)
+    cmd = [python, os.path.join(HERE, "peers", "run_peers.py"), "--problem", problem_path]
+    cmd += ["--out", out_path, "--only", args.peers, "--ptk-retries", str(retries)]
+    cmd += ["--ptk-device", args.ptk_device, "--ptk-dtype", args.ptk_dtype]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0 or not os.path.exists(out_path):
         print("peers: failed\n" + proc.stdout[-2000:] + proc.stderr[-2000:])
         return None
+    print(proc.stdout)
     return dict(np.load(out_path, allow_pickle=False))
 
 
-def panda_problem(n: int, restarts: int, max_iters: int, peers: bool) -> None:
-    import mujoco
-
-    from jaxkin._load import compile_model
-
+def panda_problem(args, n: int) -> None:
+    restarts, max_iters = args.restarts, args.max_iters
     urdf = panda_urdf()
     chain = jk.load(urdf, ee="panda_link8")
-    model = compile_model(urdf)
-    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "panda_link8")
+    ref = UrdfChain(urdf, "panda_link8")
     lo, hi = (np.asarray(x, np.float64) for x in np.asarray(chain.limits).T)
     rng = np.random.default_rng(0)
     q_true = rng.uniform(lo, hi, (n, chain.dof))
     q0 = rng.uniform(lo, hi, (n, chain.dof))
-    # targets from C MuJoCo's fk, so the problem does not depend on jaxkin's own fk
-    data = mujoco.MjData(model)
-    targets = np.tile(np.eye(4), (n, 1, 1))
-    for i in range(n):
-        data.qpos[: chain.dof] = q_true[i]
-        mujoco.mj_kinematics(model, data)
-        targets[i, :3, 3] = data.xpos[body]
-        targets[i, :3, :3] = data.xmat[body].reshape(3, 3)
+    # targets from the NumPy fk, so the problem does not depend on jaxkin's own fk
+    targets = ref.fk(q_true)
 
     solve = jax.jit(
         lambda t, q: jk.ik(
@@ -100,57 +101,59 @@ def panda_problem(n: int, restarts: int, max_iters: int, peers: bool) -> None:
     t32 = jnp.asarray(targets, jnp.float32)
     q32 = jnp.asarray(q0, jnp.float32)
     start = time.perf_counter()
-    jax.block_until_ready(solve(t32, q32))
-    first = time.perf_counter() - start
+    compiled = solve.lower(t32, q32).compile()
+    compile_s = time.perf_counter() - start
     times = []
-    for _ in range(3):
+    for _ in range(args.runs):
         start = time.perf_counter()
-        res = jax.block_until_ready(solve(t32, q32))
+        res = jax.block_until_ready(compiled(t32, q32))
         times.append(time.perf_counter() - start)
-    ok, pos, rot = judge(model, body, np.asarray(res.q), targets, lo, hi, slack=0.0)
+    ok, pos, rot = judge(ref, np.asarray(res.q), targets, lo, hi, slack=0.0)
     claimed = np.asarray(res.success)
     its = np.asarray(res.iterations)
     rows = [
         [
             f"jaxkin lm (f32, restarts={restarts}, max_iters={max_iters})",
             fmt_seconds(min(times)),
-            f"{100 * ok.mean():.1f} %",
+            f"{100 * ok.mean():.2f} %",
             f"{1e3 * np.median(pos):.3g} mm",
             "1.00",
         ]
     ]
     print(
-        f"jaxkin: first call (trace + compile + run) {fmt_seconds(first)}; "
-        f"steady {', '.join(fmt_seconds(t) for t in times)}; iterations mean {its.mean():.1f}, "
-        f"max {its.max()}; claimed success {100 * claimed.mean():.1f} % "
-        f"(agrees with the independent check for {100 * np.mean(claimed == ok):.1f} %)"
+        f"jaxkin, {n} targets: compile {fmt_seconds(compile_s)}; steady "
+        f"{', '.join(fmt_seconds(t) for t in times)}; iterations mean {its.mean():.1f}, "
+        f"max {its.max()}; claimed success {100 * claimed.mean():.2f} % "
+        f"(agrees with the independent check for {100 * np.mean(claimed == ok):.2f} %)",
+        flush=True,
     )
-    if peers:
+    if args.peers:
         with tempfile.TemporaryDirectory() as tmp:
             prob = os.path.join(tmp, "problem.npz")
             np.savez(
                 prob, urdf=urdf, ee="panda_link8", T=targets, q0=q0, lower=lo, upper=hi,
                 pos_tol=POS_TOL, rot_tol=ROT_TOL,
             )  # fmt: skip
-            out = run_peers(prob, os.path.join(tmp, "peers.npz"))
-        for key in ("rtb", "ptk"):
-            if out is None or f"q_{key}" not in out:
-                continue
-            ok_p, pos_p, _ = judge(model, body, out[f"q_{key}"], targets, lo, hi)
-            t = float(out[f"time_{key}"])
-            rows.append(
-                [
-                    f"{key}: {out[f'config_{key}']}"[:90],
-                    fmt_seconds(t),
-                    f"{100 * ok_p.mean():.1f} %",
-                    f"{1e3 * np.median(pos_p):.3g} mm",
-                    f"{t / min(times):.2f}",
-                ]
-            )
+            for retries in args.ptk_retries:
+                out = run_peers(args, prob, os.path.join(tmp, f"peers{retries}.npz"), retries)
+                for key in ("rtb", "ptk"):
+                    if out is None or f"q_{key}" not in out:
+                        continue
+                    ok_p, pos_p, _ = judge(ref, out[f"q_{key}"], targets, lo, hi)
+                    t = float(out[f"time_{key}"])
+                    rows.append(
+                        [
+                            f"{key}: {out[f'config_{key}']}"[:100],
+                            fmt_seconds(t),
+                            f"{100 * ok_p.mean():.2f} %",
+                            f"{1e3 * np.median(pos_p):.3g} mm",
+                            f"{t / min(times):.2f}",
+                        ]
+                    )
     print_table(
         ["solver", "steady time", "success", "median pos error", "peer time / jaxkin"],
         rows,
-        title=f"Panda IK, {n} targets, 1 mm / 1 deg, random starts",
+        title=f"Panda IK, {n} targets, 1 mm / 1 deg, random starts ({jax.devices()[0]})",
     )
 
 
@@ -191,14 +194,47 @@ def planar_throughput(sizes: list[int]) -> None:
 
 def main(argv=None) -> int:
     parser = arg_parser(__doc__.splitlines()[0], sizes=(10_000, 1_000_000))
-    parser.add_argument("--n", type=int, default=1000, help="Panda targets (default 1000)")
+    parser.set_defaults(runs=3)
+    parser.add_argument(
+        "--n", default="1000", help="Panda batch sizes, comma-separated (default 1000)"
+    )
     parser.add_argument("--restarts", type=int, default=16)
     parser.add_argument("--max-iters", type=int, default=15)
-    parser.add_argument("--no-peers", action="store_true", help="skip the peer solvers")
+    parser.add_argument(
+        "--peers", default="rtb,ptk", help="peers to run, comma-separated ('' for none)"
+    )
+    parser.add_argument("--no-peers", action="store_const", const="", dest="peers")
+    parser.add_argument("--peers-python", default=PEERS_PY, help="python of the peers' venv")
+    parser.add_argument("--ptk-device", default="cpu", help="torch device of ptk (cpu, cuda)")
+    parser.add_argument("--ptk-dtype", default="float64", choices=("float32", "float64"))
+    parser.add_argument(
+        "--ptk-retries", default="10", help="ptk retries per target, e.g. 10,32 (one run each)"
+    )
+    parser.add_argument("--no-planar", action="store_true", help="skip the planar table")
+    parser.add_argument(
+        "--lanes", type=int, help="experiment: work-queue slots (default: jaxkin's choice)"
+    )
+    parser.add_argument(
+        "--unroll", action="store_true", help="experiment: unroll the spatial joint scan"
+    )
     args = parser.parse_args(argv)
+    args.ptk_retries = [int(r) for r in args.ptk_retries.split(",")]
+    if args.lanes:
+        from jaxkin import _ik
+
+        _ik._lane_count = lambda size: min(size, args.lanes)
+    if args.unroll:
+        from jaxkin import _spatial
+
+        _spatial._SCAN_UNROLL = True
     print_environment()
-    panda_problem(args.n, args.restarts, args.max_iters, peers=not args.no_peers)
-    planar_throughput(args.sizes)
+    print(f"lanes: {args.lanes or 'default'}; spatial scan unrolled: {args.unroll}\n")
+    for i, n in enumerate(int(float(x)) for x in args.n.split(",")):
+        if i:  # the peers run once, at the first size
+            args.peers = ""
+        panda_problem(args, n)
+    if not args.no_planar:
+        planar_throughput(args.sizes)
     return 0
 
 

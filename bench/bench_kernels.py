@@ -22,7 +22,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import sysconfig
 import time
 
 import jax
@@ -34,6 +33,7 @@ from _common import (  # noqa: E402
     arg_parser,
     compile_jit,
     fmt_seconds,
+    panda_urdf,
     print_environment,
     print_table,
     time_interleaved,
@@ -45,14 +45,7 @@ from jaxkin._load import compile_model  # noqa: E402
 
 
 def panda_path() -> str:
-    """The Panda URDF shipped in the example-robot-data wheel (no download)."""
-    path = os.path.join(
-        sysconfig.get_paths()["purelib"],
-        "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf",
-    )
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"{path} (install example-robot-data)")
-    return path
+    return panda_urdf()
 
 
 def load_panda(dtype):

@@ -251,6 +251,11 @@ def _geometric_jacobian(chain, lines, points, first):
     return jnp.stack(rows, 1)
 
 
+# steps of the joint scan unrolled into one loop iteration (1: none; True: all). Read at
+# trace time, so bench/ can compare settings per backend.
+_SCAN_UNROLL = 1
+
+
 def _spatial_frames(chain: SpatialChain, q, out=()):
     """The joint recursion, batch axis last: per-joint outputs and the end-effector frame.
 
@@ -313,6 +318,6 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     if "lines" in out:
         xs["axis"] = chain.axes.astype(dt)
     x0 = jnp.broadcast_to(np.eye(3, 4, dtype=dt)[..., None], (3, 4, size))
-    x, ys = jax.lax.scan(step, x0, xs)
+    x, ys = jax.lax.scan(step, x0, xs, unroll=_SCAN_UNROLL)
     end = jnp.concatenate([chain.A_rot[n].astype(dt), a_pos[n][:, None]], 1)
     return ys, _compose(x, end[..., None])

@@ -276,13 +276,14 @@ def run_ptk(prob, ref_T0, opts):
     if opts.torch_threads:
         torch.set_num_threads(opts.torch_threads)
     dtype = getattr(torch, opts.ptk_dtype)
+    dev = torch.device(opts.ptk_device)
     urdf, ee = str(prob["urdf"]), str(prob["ee"])
-    chain = pk.build_serial_chain_from_urdf(open(urdf).read(), ee).to(dtype=dtype)
-    T0 = chain.forward_kinematics(torch.as_tensor(prob["q0"], dtype=dtype)).get_matrix()
-    if not check_fk("ptk", T0.numpy().astype(np.float64), ref_T0):
+    chain = pk.build_serial_chain_from_urdf(open(urdf).read(), ee).to(dtype=dtype, device=dev)
+    T0 = chain.forward_kinematics(torch.as_tensor(prob["q0"], dtype=dtype, device=dev))
+    if not check_fk("ptk", T0.get_matrix().cpu().numpy().astype(np.float64), ref_T0):
         return None
     # chain.low/high are what it clamps to (its loader rounds them through float32)
-    check_limits("ptk", chain.low.numpy(), chain.high.numpy(), prob)
+    check_limits("ptk", chain.low.cpu().numpy(), chain.high.cpu().numpy(), prob)
 
     kw = dict(
         max_iterations=opts.ptk_iters,
@@ -292,39 +293,50 @@ def run_ptk(prob, ref_T0, opts):
         early_stopping_any_converged=True,
     )
     n, dof = prob["q0"].shape
+    retries = opts.ptk_retries
     iters = [0]
 
     def solve():
-        gen = torch.Generator().manual_seed(PTK_SEED)
-        lo = torch.as_tensor(prob["lower"], dtype=dtype)
-        hi = torch.as_tensor(prob["upper"], dtype=dtype)
-        init = lo + (hi - lo) * torch.rand(n, PTK_RETRIES, dof, generator=gen, dtype=dtype)
-        init[:, 0] = torch.as_tensor(prob["q0"], dtype=dtype)
+        gen = torch.Generator(device=dev).manual_seed(PTK_SEED)
+        lo = torch.as_tensor(prob["lower"], dtype=dtype, device=dev)
+        hi = torch.as_tensor(prob["upper"], dtype=dtype, device=dev)
+        rand = torch.rand(n, retries, dof, generator=gen, dtype=dtype, device=dev)
+        init = lo + (hi - lo) * rand
+        init[:, 0] = torch.as_tensor(prob["q0"], dtype=dtype, device=dev)
         ik = pk.PseudoInverseIK(
             chain, retry_configs=init[0], joint_limits=torch.stack([lo, hi], -1), **kw
         )
         ik.initial_config = init  # per-target guesses, (N, retries, dof)
-        sol = ik.solve(pk.Transform3d(matrix=torch.as_tensor(prob["T"], dtype=dtype)))
+        target = torch.as_tensor(prob["T"], dtype=dtype, device=dev)
+        sol = ik.solve(pk.Transform3d(matrix=target, device=dev))
         # best retry: a converged one if any, else the smallest tolerance-scaled error
         score = sol.err_pos / kw["pos_tolerance"] + sol.err_rot / kw["rot_tolerance"]
         best = torch.where(sol.converged, score - 1e9, score).argmin(dim=1)
-        idx = torch.arange(n)
+        idx = torch.arange(n, device=dev)
         iters[0] = sol.iterations
-        return sol.solutions[idx, best].numpy().astype(np.float64), sol.converged[idx, best].numpy()
+        q, ok = sol.solutions[idx, best], sol.converged[idx, best]
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+        return q, ok
 
     solve()  # warm-up
     t, c = time.perf_counter(), time.process_time()
-    q, claimed = solve()
+    q, claimed = solve()  # waited for (synchronized) inside
     elapsed, cpu = time.perf_counter() - t, time.process_time() - c
+    q, claimed = q.cpu().numpy().astype(np.float64), claimed.cpu().numpy()
     config = (
         f"pytorch_kinematics {_version('pytorch_kinematics')} PseudoInverseIK, batched over all "
-        f"targets, CPU {opts.ptk_dtype}, torch {torch.__version__} with "
-        f"{torch.get_num_threads()} threads, {PTK_RETRIES} retries per target (retry 0 = q0, the "
-        f"others uniform in the limits, seed {PTK_SEED}), {_kw(kw)}, other options at their "
-        f"defaults; best retry per target; time of the second of two runs ({iters[0]} "
+        f"targets, {_device_name(dev, torch)} {opts.ptk_dtype}, torch {torch.__version__} "
+        f"with {torch.get_num_threads()} CPU threads, {retries} retries per target (retry 0 = "
+        f"q0, the others uniform in the limits, seed {PTK_SEED}), {_kw(kw)}, other options at "
+        f"their defaults; best retry per target; time of the second of two runs ({iters[0]} "
         f"iterations), per-call setup included, chain build excluded"
     )
     return dict(q=q, time=elapsed, cpu=cpu, config=config, claimed=claimed)
+
+
+def _device_name(dev, torch):
+    return torch.cuda.get_device_name(dev) if dev.type == "cuda" else "CPU"
 
 
 def _kw(kw):
@@ -354,6 +366,8 @@ def main(argv=None):
     )
     ap.add_argument("--ptk-dtype", choices=("float64", "float32"), default="float64")
     ap.add_argument("--ptk-iters", type=int, default=PTK_MAX_ITERATIONS)
+    ap.add_argument("--ptk-retries", type=int, default=PTK_RETRIES)
+    ap.add_argument("--ptk-device", default="cpu", help="torch device of ptk (cpu, cuda)")
     args = ap.parse_args(argv)
 
     if args.make_problem is not None:
