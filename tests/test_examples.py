@@ -38,6 +38,7 @@ def results(tmp_path_factory):
     # written to be run from the repository root
     jobs = [(p.name, p, tmp) for p in EXAMPLES] + [("README.md", readme, REPO)]
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    env["JAXKIN_QUICK"] = "1"  # examples shrink their sizes (each documents how)
     done, running = {}, []
     width = max(1, os.cpu_count() or 1)
     while jobs or running:
