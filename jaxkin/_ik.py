@@ -20,6 +20,7 @@ import numpy as np
 
 from . import _validate as v
 from ._errors import JaxkinError
+from ._ik_grad import implicit_solution
 from ._kinematics import _check_chain
 from ._linalg import spd_solve
 from ._so3 import log as so3_log
@@ -101,13 +102,29 @@ def residual(chain, kind: str, target, q):
 
 
 def _split_errors(chain, kind, e):
-    """(pos_error, rot_error) norms of a residual."""
+    """(pos_error, rot_error) norms of a residual (with a zero gradient at zero error)."""
     npos = 2 if chain.planar else 3
-    pos = jnp.sqrt(jnp.sum(e[..., :npos] ** 2, -1))
+    pos = _norm(e[..., :npos])
     if kind == "position":
         return pos, jnp.zeros_like(pos)
-    rot = jnp.sqrt(jnp.sum(e[..., npos:] ** 2, -1))
-    return pos, rot
+    return pos, _norm(e[..., npos:])
+
+
+def _norm(x):
+    h = jnp.sum(x * x, -1)
+    zero = h == 0  # NaN stays NaN (a non-finite target must not pass as solved)
+    return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, h)))
+
+
+def _position_error(chain, target, q):
+    return residual(chain, "position", target, q)[0]
+
+
+def _pose_error(chain, target, q):
+    return residual(chain, "pose", target, q)[0]
+
+
+ERRORS = {"position": _position_error, "pose": _pose_error}
 
 
 # -- seeds and limits --------------------------------------------------------------------
@@ -154,7 +171,7 @@ class _Options:
 def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step):
     """Solve a flat batch: target (B, ...), q0 (B, n), keys (B,).
 
-    Returns (q (B, n), pos_error (B,), rot_error (B,), iterations (B,)).
+    Returns (q (B, n), e (B, m) the residuals at q, iterations (B,)).
     """
     n = chain.dof
     dt = q0.dtype
@@ -310,8 +327,7 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
         return jnp.any(s["idx"] < size)
 
     s = jax.lax.while_loop(busy, body, state)
-    pos, rot = _split_errors(chain, opts.kind, s["out_e"])
-    return s["out_q"], pos, rot, s["out_it"]
+    return s["out_q"], s["out_e"], s["out_it"]
 
 
 def _lane_count(size: int) -> int:
@@ -341,6 +357,24 @@ def _where(mask, new, old):
 
 @partial(jax.jit, static_argnames=("opts", "chunk_size"))
 def _solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size):
+    """`_solve` over chunks; the answers carry the implicit derivative of `_ik_grad`.
+
+    Returns (q (B, n), pos_error (B,), rot_error (B,), iterations (B,)).
+    """
+    # the loop is never differentiated: derivatives come from the optimality condition
+    sg = jax.lax.stop_gradient
+    q, e, its = _solve_chunks(
+        opts, sg(chain), sg(target), sg(q0), keys, sg(tol_pos), sg(tol_rot), max_iters,
+        sg(step), chunk_size,
+    )  # fmt: skip
+    pos, rot = _split_errors(chain, opts.kind, e)
+    converged = (pos <= tol_pos) & (rot <= tol_rot)
+    q, e = implicit_solution(ERRORS[opts.kind], opts.limits, chain, target, q, e, converged)
+    pos, rot = _split_errors(chain, opts.kind, e)
+    return q, pos, rot, its
+
+
+def _solve_chunks(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size):
     solve = partial(
         _solve, opts, chain, tol_pos=tol_pos, tol_rot=tol_rot, max_iters=max_iters, step=step
     )
@@ -467,6 +501,33 @@ def ik(
     `pos_error` (m), `rot_error` (rad) and `iterations`. An unreachable target gives the
     closest configuration found with `success=False`; a NaN or inf target gives
     `success=False` and finite `q`.
+
+    **Differentiation:** `jax.grad`, `jax.jacobian` (`jacfwd`, `jacrev`) and `jax.jvp`
+    differentiate the returned solution q* with respect to `target` and every float array
+    of `chain` (link lengths, offsets, base; `A_rot`, `A_pos`, `axes`, `refs`; `limits`),
+    under `jit` and `vmap`, by implicit differentiation of the solved condition
+    e(q*, target, chain) = 0, never through the iterations: a derivative costs a few
+    kinematics evaluations at q*, whatever `max_iters`. With A = de/dq (m x n) and
+    B = de/dtheta dtheta at q*, the derivative is the damped pseudo-inverse
+    ``dq* = -(A^T A + mu I)^-1 A^T B = -A^T (A A^T + mu I)^-1 B``, with
+    mu = 16 eps |A|_F^2 / min(m, n) (eps of the dtype) where the solve converged:
+
+    - square (n = m) and full rank: -A^-1 B, the derivative of the solution;
+    - redundant (n > m): the minimum-norm solution -A^T (A A^T)^-1 B, the derivative of
+      the solution that changes least; it says nothing about motion in the null space
+      (which solution a solver picks there depends on `q0`);
+    - over-determined (n < m, e.g. a pose target for a 2-joint arm) or not converged
+      (`success=False`): the least-squares derivative of the Gauss-Newton fixed point,
+      A held at q* and the curvature terms e . d2e/dq2 dropped, with mu = sqrt(eps)
+      |A|_F^2 / min(m, n) where the solve did not converge. It is finite but, for a
+      target out of reach, not the derivative of the closest configuration.
+
+    With `limits=True`, joints that end exactly at a limit are held there: they move only
+    with their own limit (derivative 1 with respect to it, 0 with respect to everything
+    else) and the other joints solve for the rest. `pos_error` and `rot_error` get the
+    first-order change of the residual, ``de = B + A dq*`` (zero where the linearized
+    condition is solvable). A non-finite target gets zero derivatives. Derivatives with
+    respect to `q0`, `tol` and `step` are zero; `success` and `iterations` have none.
     """
     _check_chain(chain)
     if method not in METHODS:

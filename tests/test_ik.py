@@ -577,7 +577,6 @@ def test_float32():
     assert pos_dist(np_fk([1, 1], np.asarray(res.q, np.float64)), target) <= 1e-4 + 1e-6
 
 
-@pytest.mark.xfail(strict=True, reason="jax.grad through jk.ik (API.md: implicit) not implemented")
 def test_grad_is_implicit():
     # for a square system at a solution, dq/dtarget = J^-1
     q_star = np.array([0.4, 1.2])
