@@ -1,0 +1,173 @@
+"""Where a trajectory asks more of the joints than they can give (F = m a, F limited)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import _validate as v
+from .._errors import JaxkinError
+from ._trajectory import Trajectory
+
+
+@dataclasses.dataclass(frozen=True)
+class LimitReport:
+    """The outcome of `check_limits` (a pytree); batch axes (...) of the trajectory lead.
+
+    Attributes:
+        ok: (...) bool, no limit exceeded anywhere.
+        mask: (..., T, n) bool, some limit exceeded at that sample and joint.
+        first_time: (...) seconds, the first sample time with a violation (NaN if none).
+        velocity, acceleration, jerk: (..., n) the peak |value| per joint.
+        velocity_mask, acceleration_mask, jerk_mask: (..., T, n) bool, per quantity.
+        velocity_limit, acceleration_limit, jerk_limit: (n,) the limits checked
+            (+inf where not checked).
+    """
+
+    ok: jax.Array
+    mask: jax.Array
+    first_time: jax.Array
+    velocity: jax.Array
+    acceleration: jax.Array
+    jerk: jax.Array
+    velocity_mask: jax.Array
+    acceleration_mask: jax.Array
+    jerk_mask: jax.Array
+    velocity_limit: jax.Array
+    acceleration_limit: jax.Array
+    jerk_limit: jax.Array
+
+    def summary(self) -> str:
+        """A readable account of what was exceeded, where and by how much (host side)."""
+        ok = np.asarray(self.ok)
+        if ok.ndim:
+            bad = np.flatnonzero(~ok.reshape(-1))
+            head = f"{bad.size} of {ok.size} trajectories exceed a limit"
+            return head + (f" (first: batch element {bad[0]})" if bad.size else "")
+        if ok:
+            return "within limits: " + self._peaks()
+        lines = [f"limits exceeded, first at t = {float(self.first_time):.4g} s"]
+        for name in ("velocity", "acceleration", "jerk"):
+            peak = np.asarray(getattr(self, name))
+            lim = np.asarray(getattr(self, name + "_limit"))
+            mask = np.asarray(getattr(self, name + "_mask"))
+            for j in np.flatnonzero(mask.any(0)):
+                k = int(np.argmax(mask[:, j]))
+                lines.append(
+                    f"  joint {j} {name}: peak {peak[j]:.4g} > limit {lim[j]:.4g} "
+                    f"({int(mask[:, j].sum())} samples, first at sample {k})"
+                )
+        return "\n".join(lines)
+
+    def _peaks(self) -> str:
+        parts = []
+        for name in ("velocity", "acceleration", "jerk"):
+            lim = np.asarray(getattr(self, name + "_limit"))
+            if np.isfinite(lim).any():
+                parts.append(f"peak {name} {np.asarray(getattr(self, name)).round(4).tolist()}")
+        return "; ".join(parts) or "no limits given"
+
+
+jax.tree_util.register_dataclass(
+    LimitReport, data_fields=[f.name for f in dataclasses.fields(LimitReport)], meta_fields=[]
+)
+
+
+def _limit(x, name: str, n: int, dt):
+    if x is None:
+        return jnp.full((n,), jnp.inf, dt)
+    arr = v.as_float(x, name)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
+        raise JaxkinError(
+            f"{name}: expected a number or shape ({n},) (one limit per joint), "
+            f"got shape {tuple(arr.shape)}"
+        )
+    if not v.is_tracer(arr):
+        a = np.asarray(arr)
+        if np.any(np.isnan(a)) or np.any(a <= 0):
+            raise JaxkinError(f"{name}: expected positive limits (+inf: unchecked), got {a}")
+    return jnp.broadcast_to(arr.astype(dt), (n,))
+
+
+def _rates(x, t, at_rest: bool):
+    """|x| at each sample, and |jump| / dt of the step into it (and, at rest, out of it).
+
+    A jump between two samples (a velocity step of the "linear" profile) is a finite
+    rate of jump / dt at that rate, not a zero: the step into sample i, and with
+    `at_rest` the step from rest into sample 0 and from the last sample to rest.
+    """
+    dt = jnp.diff(t)
+    h = jnp.concatenate([dt[:1], dt])[:, None]
+    prev = jnp.concatenate([jnp.zeros_like(x[:1]) if at_rest else x[:1], x[:-1]], 0)
+    into = jnp.abs(x - prev) / h
+    if at_rest:
+        into = into.at[-1].max(jnp.abs(x[-1]) / h[-1])
+    return into
+
+
+def _check_one(tr: Trajectory, vlim, alim, jlim, at_rest: bool):
+    vel = jnp.abs(tr.qd)
+    # acceleration: the sampled qdd, or what a velocity jump between samples demands
+    acc = jnp.maximum(jnp.abs(tr.qdd), _rates(tr.qd, tr.t, at_rest))
+    jerk = _rates(tr.qdd, tr.t, at_rest)
+    vm, am, jm = vel > vlim, acc > alim, jerk > jlim
+    mask = vm | am | jm
+    anywhere = jnp.any(mask, -1)
+    first = jnp.where(jnp.any(anywhere), tr.t[jnp.argmax(anywhere)], jnp.nan)
+    return LimitReport(
+        ok=~jnp.any(mask),
+        mask=mask,
+        first_time=first,
+        velocity=jnp.max(vel, 0),
+        acceleration=jnp.max(acc, 0),
+        jerk=jnp.max(jerk, 0),
+        velocity_mask=vm,
+        acceleration_mask=am,
+        jerk_mask=jm,
+        velocity_limit=vlim,
+        acceleration_limit=alim,
+        jerk_limit=jlim,
+    )
+
+
+def check_limits(trajectory, *, velocity=None, acceleration=None, jerk=None, at_rest=True):
+    """Where a trajectory exceeds joint velocity, acceleration or jerk limits.
+
+    Velocities are `qd`. Accelerations are the larger of `qdd` and the jump of `qd`
+    between consecutive samples divided by their spacing, so a velocity step (the
+    ``"linear"`` profile at a waypoint) counts as the acceleration it demands at this
+    rate. Jerk is the jump of `qdd` between samples over their spacing (a finite
+    difference; an acceleration step shows up as jump / dt). With `at_rest` the arm is at
+    rest before the first sample and after the last, so starting or stopping with a
+    nonzero velocity (or acceleration) counts too.
+
+    **Arguments:**
+
+    - `trajectory`: a `Trajectory` (batch axes allowed: `t (..., T)`, `q (..., T, n)`).
+    - `velocity`, `acceleration`, `jerk`: limits, a positive number or (n,) per joint
+      (per second, per second^2, per second^3); None (or +inf) leaves it unchecked.
+    - `at_rest`: count the jumps from rest into the first sample and out of the last.
+
+    **Returns:** a `LimitReport`: `ok`, the violation `mask (..., T, n)`, `first_time`,
+    per-joint peaks, per-quantity masks; ``report.summary()`` describes it in words.
+    """
+    if not isinstance(trajectory, Trajectory):
+        raise JaxkinError(
+            f"trajectory: expected a jk.traj.Trajectory, got {type(trajectory).__name__}"
+        )
+    q = trajectory.q
+    if q.ndim < 2 or q.shape[-2] < 2:
+        raise JaxkinError(f"trajectory: expected q of shape (..., T, n), T >= 2, got {q.shape}")
+    n, dt = q.shape[-1], q.dtype
+    given = {"velocity": velocity, "acceleration": acceleration, "jerk": jerk}
+    lims = [_limit(x, name, n, dt) for name, x in given.items()]
+    batch = q.shape[:-2]
+    flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[len(batch) :]), trajectory)
+    rep = jax.vmap(lambda tr: _check_one(tr, *lims, bool(at_rest)))(flat)
+    out = jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), rep)
+    return dataclasses.replace(
+        out, velocity_limit=lims[0], acceleration_limit=lims[1], jerk_limit=lims[2]
+    )
