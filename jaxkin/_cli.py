@@ -1,4 +1,4 @@
-"""The `jaxkin` command line: ``jaxkin demo [--out DIR] [--quick]``.
+"""The `jaxkin` command line: ``jaxkin demo``, ``jaxkin ik`` and ``jaxkin bench``.
 
 Each subcommand is a function ``_cmd_<name>(args) -> int``; `main` parses, turns
 on JAX's on-disk compilation cache (for the command line only: `import jaxkin`
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 
 from ._errors import JaxkinError
@@ -44,6 +45,68 @@ def _cmd_demo(args) -> int:
     return 0 if all(s.ok for s in sections) else 1
 
 
+def _find_bench() -> str:
+    """The repository's bench/ folder: in the current folder or one above it, else next to
+    the package (an editable install). The installed package does not ship it."""
+    here = os.path.abspath(os.getcwd())
+    candidates = [here, *_parents(here), os.path.dirname(os.path.dirname(__file__))]
+    for root in candidates:
+        folder = os.path.join(root, "bench")
+        if os.path.isfile(os.path.join(folder, "_common.py")):
+            return folder
+    raise JaxkinError(
+        "bench: no bench/ folder (with _common.py) in the current folder, above it or next "
+        "to the jaxkin package; the benchmarks live in the source repository: run this "
+        "command from a checkout of it"
+    )
+
+
+def _parents(path):
+    while (parent := os.path.dirname(path)) != path:
+        yield parent
+        path = parent
+
+
+def _bench_args(source: str, quick: bool) -> list[str]:
+    if not quick:
+        return []
+    if '"--quick"' in source:
+        return ["--quick"]
+    if "arg_parser(" in source:  # bench/_common.arg_parser: --sizes and --runs
+        return ["--sizes", "1000", "--runs", "3"]
+    return []
+
+
+def _cmd_bench(args) -> int:
+    folder = _find_bench()
+    scripts = {
+        name[len("bench_") : -len(".py")]: os.path.join(folder, name)
+        for name in sorted(os.listdir(folder))
+        if name.startswith("bench_") and name.endswith(".py")
+    }
+    names = args.names or list(scripts)
+    unknown = [n for n in names if n.removeprefix("bench_").removesuffix(".py") not in scripts]
+    if unknown:
+        raise JaxkinError(
+            f"NAMES: no benchmark {', '.join(map(repr, unknown))} in {folder}; "
+            f"choose among {', '.join(scripts)}"
+        )
+    env = {**os.environ, **({"JAXKIN_QUICK": "1"} if args.quick else {})}
+    failed = []
+    for name in names:
+        name = name.removeprefix("bench_").removesuffix(".py")
+        path = scripts[name]
+        with open(path, encoding="utf-8") as fh:
+            extra = _bench_args(fh.read(), args.quick)
+        print(f"## bench/{os.path.basename(path)} {' '.join(extra)}".rstrip(), flush=True)
+        # the script prints its own tables; its output goes straight to ours
+        status = subprocess.call([sys.executable, path, *extra], cwd=folder, env=env)
+        if status:
+            failed.append(name)
+            print(f"jaxkin bench: {name} exited with status {status}", file=sys.stderr)
+    return 1 if failed else 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="jaxkin",
@@ -68,6 +131,22 @@ def _parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--quick", action="store_true", help="skip or shorten the slow parts")
     demo.set_defaults(func=_cmd_demo)
+    from . import _cli_ik
+
+    _cli_ik.add_parser(sub)
+    bench = sub.add_parser(
+        "bench",
+        help="run the benchmark scripts in the repository's bench/ folder",
+        description=(
+            "Run bench/bench_NAME.py for each NAME (default: all of them) from a checkout "
+            "of the jaxkin repository, and print their tables. Exit status 1 if one fails."
+        ),
+    )
+    bench.add_argument("names", nargs="*", metavar="NAMES", help="e.g. fk ik scale")
+    bench.add_argument(
+        "--quick", action="store_true", help="small sizes and few runs (JAXKIN_QUICK=1)"
+    )
+    bench.set_defaults(func=_cmd_bench)
     return parser
 
 

@@ -91,13 +91,13 @@ def shard_batch(x, mesh=None):
 
 
 def _as_array(leaf):
-    if isinstance(leaf, jax.Array | np.ndarray):
-        return leaf
+    if isinstance(leaf, jax.Array):
+        return leaf  # keys and tracers too
     try:
         arr = np.asarray(leaf)
     except (TypeError, ValueError) as exc:
         raise JaxkinError(f"x: expected numeric arrays, got {v.describe(leaf)} ({exc})") from None
-    if arr.dtype.kind not in "biuf":
+    if arr.dtype.kind not in "biufc":
         raise JaxkinError(f"x: expected numeric arrays, got {v.describe(leaf)}")
     return arr
 
