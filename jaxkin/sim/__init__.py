@@ -4,6 +4,7 @@ Importing this module loads MuJoCo and MJX (``import jaxkin`` alone does not).
 """
 
 from ._hardware import replay_hebi as replay_hebi
+from ._replay import replay as replay
 from ._replay_result import Replay as Replay
 from ._waypoints import play_through_workspace_waypoints as play_through_workspace_waypoints
 from ._waypoints import repeat_waypoints as repeat_waypoints
@@ -13,6 +14,7 @@ __all__ = [
     "Replay",
     "play_through_workspace_waypoints",
     "repeat_waypoints",
+    "replay",
     "replay_hebi",
     "rest_configuration",
 ]

@@ -1,0 +1,303 @@
+"""`jk.sim.replay`: run a trajectory (or a batch of them) on the simulated arm, on MJX."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import _validate as v
+from .._errors import JaxkinError
+from ..traj._trajectory import Trajectory
+from . import _controllers as ctl
+from ._model import arm_model, import_mjx
+from ._replay_result import Replay
+
+#: seconds, the longest physics step that the default number of substeps allows
+MAX_PHYSICS_DT = 0.002
+
+#: how many times the replay kernel was traced (a test reads it to see the cache work)
+_TRACES = 0
+
+
+def default_substeps(tick_s: float) -> int:
+    """Physics substeps per control tick so that a step is at most `MAX_PHYSICS_DT`."""
+    return max(1, math.ceil(tick_s / MAX_PHYSICS_DT - 1e-9))
+
+
+def replay(
+    chain,
+    trajectory,
+    *,
+    controller="position",
+    gravity=True,
+    torque_limit=None,
+    substeps=None,
+    tau=None,
+) -> Replay:
+    """Replay a joint trajectory on the simulated arm (MuJoCo MJX), under jit.
+
+    The arm starts at the trajectory's first sample (``q[0]``, ``qd[0]``). At every
+    tick k (the trajectory's rate) the controller reads the measured state, computes
+    torques from the command of row k, clips them at the limits and holds them for
+    `substeps` physics steps. One `jax.lax.scan` runs the ticks; a batch runs under
+    `jax.vmap`. The compiled kernel is cached by the model's structure, the controller,
+    the substeps and the shapes, so a second call with new values does not recompile.
+
+    **Arguments:**
+
+    - `chain`: a `PlanarChain` (simulated as built by `jaxkin.sim._model.planar_mjcf`:
+      uniform rods of `link_masses`, point masses `joint_masses` and `ee_mass`, joint
+      damping 0.1 N m s/rad, armature 1e-3 kg m^2, an arm in the x-y plane) or a chain
+      from `jk.load` (the file's own model, its actuators replaced by torque motors).
+    - `trajectory`: a `jk.traj.Trajectory` with (T, n) fields, or a batch of them of
+      equal length and rate stacked on leading axes ((..., T, n); ``t`` (..., T) or
+      (T,)). T >= 2 samples, evenly spaced in ``t``.
+    - `controller`: ``"position"`` (a PD servo, gains from the arm's inertia at the
+      start), ``"computed_torque"`` (mass matrix and bias forces plus PD) or
+      ``"torque"`` (open loop, the torques `tau` or the trajectory's inverse dynamics);
+      see `jaxkin.sim._controllers` for the laws and the bandwidth (rate / 20 Hz).
+    - `gravity`: True: the arm hangs in a vertical plane (planar: 9.81 m/s^2 along -y;
+      loaded: the file's gravity); False: no gravity (a horizontal arm).
+    - `torque_limit`: N m (N for P joints), a scalar or (n,), >= 0, inf for none;
+      default None: unlimited.
+    - `substeps`: physics steps per control tick; default the fewest that keep a step
+      at most 2 ms (5 at 100 Hz).
+    - `tau`: (..., T, n) torques for ``controller="torque"``, one row per tick (the
+      batch axes as the trajectory's); default None: inverse dynamics of the
+      trajectory's q, qd, qdd on the simulated model.
+
+    **Returns:** a `Replay` (time-major; a batch stacks every field on the same leading
+    axes): row k holds the command of tick k and the state measured just before the
+    physics steps that command drives, and the clipped torque applied during them.
+    ``ee`` and ``ee_cmd`` are the end-effector positions from `chain`'s kinematics
+    (planar (…, T, 2), spatial (…, T, 3)). Fields come back in the trajectory's dtype.
+    """
+    _check_chain(chain)
+    traj = _check_trajectory(chain, trajectory)
+    t, q_cmd, qd_cmd, qdd_cmd, tick_s = traj
+    lead, steps, n = q_cmd.shape[:-2], q_cmd.shape[-2], chain.dof
+    if controller not in ctl.CONTROLLERS:
+        raise JaxkinError(
+            f"controller: expected one of {list(ctl.CONTROLLERS)}, got {v.describe(controller)}"
+        )
+    if not isinstance(gravity, bool | np.bool_):
+        raise JaxkinError(f"gravity: expected True or False, got {v.describe(gravity)}")
+    limit = _check_limit(torque_limit, n)
+    if substeps is None:
+        substeps = default_substeps(tick_s)
+    elif isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
+        raise JaxkinError(f"substeps: expected a positive int, got {v.describe(substeps)}")
+    tau_in = _check_tau(tau, controller, q_cmd.shape)
+
+    model, qadr, dadr = arm_model(
+        chain, gravity=bool(gravity), torque_limit=limit, timestep=tick_s / int(substeps)
+    )
+    mjx = import_mjx()
+    mx = mjx.put_model(model)
+    d0 = mjx.make_data(mx)
+    dt = d0.qpos.dtype
+    batch = int(np.prod(lead, dtype=np.int64))
+
+    def flat(a):
+        return jnp.reshape(a.astype(dt), (batch, steps, n))
+
+    out_dtype = q_cmd.dtype
+    servo = controller == "position"
+    closed = controller == "computed_torque"
+    use_model = closed or (controller == "torque" and tau_in is None)
+    flags = jnp.asarray([servo, use_model, closed])
+    q, qd, applied = _kernel(
+        mx,
+        d0,
+        flat(q_cmd),
+        flat(qd_cmd),
+        flat(qdd_cmd),
+        jnp.zeros((batch, steps, n), dt) if tau_in is None else flat(tau_in),
+        jnp.asarray(limit, dt),
+        jnp.asarray(ctl.bandwidth(1.0 / tick_s), dt),
+        flags,
+        substeps=int(substeps),
+        qadr=qadr,
+        dadr=dadr,
+    )
+
+    def unflat(a):
+        return jnp.reshape(a, lead + (steps, n)).astype(out_dtype)
+
+    q, qd, applied = unflat(q), unflat(qd), unflat(applied)
+    return Replay(
+        t=jnp.broadcast_to(t, lead + (steps,)).astype(out_dtype),
+        q_cmd=q_cmd,
+        q=q,
+        qd=qd,
+        tau=applied,
+        ee=_ee(chain, q),
+        ee_cmd=_ee(chain, q_cmd),
+        tau_limit=jnp.broadcast_to(jnp.asarray(limit, out_dtype), lead + (n,)),
+    )
+
+
+# All three controllers share one compiled kernel, chosen by traced flags (unbatched, so
+# `lax.cond` stays a branch under vmap): an MJX step takes many seconds to compile on a
+# CPU, and a session that compares controllers should pay for it once.
+@functools.partial(jax.jit, static_argnames=("substeps", "qadr", "dadr"))
+def _kernel(mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps, qadr, dadr):
+    """(q, qd, tau), each (B, T, n): the batch of replays (see `replay`)."""
+    global _TRACES
+    _TRACES += 1
+
+    def one(q_cmd, qd_cmd, qdd_cmd, tau_in):
+        return _replay_one(
+            mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags,
+            substeps=substeps, qadr=qadr, dadr=dadr,
+        )  # fmt: skip
+
+    return jax.vmap(one)(q_cmd, qd_cmd, qdd_cmd, tau_in)
+
+
+def _replay_one(
+    mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps, qadr, dadr
+):
+    """One trajectory: (q, qd, tau), each (T, n).
+
+    `flags` = (servo, use_model, closed): servo: the PD servo runs at every physics step;
+    otherwise a torque is held for the tick, from the model (use_model: mass matrix and
+    bias at the measured state with PD feedback if closed, else at the commanded state:
+    inverse dynamics) or from `tau_in`.
+    """
+    mjx = import_mjx()
+    servo, use_model, closed = flags[0], flags[1], flags[2]
+    qadr, dadr = np.asarray(qadr), np.asarray(dadr)
+    block = np.ix_(dadr, dadr)
+    act = np.arange(len(dadr))
+
+    def at(d, q, qd):
+        return d.replace(qpos=d.qpos.at[qadr].set(q), qvel=d.qvel.at[dadr].set(qd))
+
+    start = at(d0, q_cmd[0], qd_cmd[0])
+    mass0 = mjx.full_m(mx, mjx.fwd_position(mx, start))[block]
+    kp, kd = ctl.pd_gains(jnp.diagonal(mass0), omega)
+
+    def tick(d, cmd):
+        qc, qdc, qddc, tin = cmd
+        q, qd = d.qpos[qadr], d.qvel[dadr]
+
+        def model_torque():
+            here = at(d, jnp.where(closed, q, qc), jnp.where(closed, qd, qdc))
+            dd = mjx.fwd_velocity(mx, mjx.fwd_position(mx, here))
+            mass = mjx.full_m(mx, dd)[block]
+            bias = (dd.qfrc_bias - dd.qfrc_passive)[dadr]
+            gain = jnp.where(closed, omega, 0.0)
+            return ctl.computed_torque(mass, bias, gain, q, qd, qc, qdc, qddc)
+
+        held = jnp.clip(jax.lax.cond(use_model, model_torque, lambda: tin), -limit, limit)
+
+        def substep(_, carry):  # the servo's own loop runs at the physics rate
+            d, total = carry
+            pd = ctl.position(kp, kd, d.qpos[qadr], d.qvel[dadr], qc, qdc)
+            u = jnp.where(servo, jnp.clip(pd, -limit, limit), held)
+            return mjx.step(mx, d.replace(ctrl=d.ctrl.at[act].set(u))), total + u
+
+        d, total = jax.lax.fori_loop(0, substeps, substep, (d, jnp.zeros_like(q)))
+        return d, (q, qd, jnp.where(servo, total / substeps, held))
+
+    _, log = jax.lax.scan(tick, start, (q_cmd, qd_cmd, qdd_cmd, tau_in))
+    return log
+
+
+def _ee(chain, q):
+    """(..., d) end-effector positions from the chain's own kinematics."""
+    frames = chain._frames(q)
+    if chain.planar:
+        return frames[..., -1, :2]
+    return frames[..., -1, :3, 3]
+
+
+# -- host-side checks ------------------------------------------------------------------------
+
+
+def _check_chain(chain):
+    if not hasattr(chain, "_frames") or not hasattr(chain, "joints"):
+        raise JaxkinError(
+            f"chain: expected a chain from jk.planar or jk.load, got {type(chain).__name__}"
+        )
+    if not chain.planar and not getattr(chain, "source", ""):
+        raise JaxkinError("chain: a spatial chain must come from jk.load (it keeps no model)")
+    leaves = jax.tree_util.tree_leaves(chain)
+    if any(map(v.is_tracer, leaves)):
+        raise JaxkinError("chain: replay builds a MuJoCo model from it, so it must be concrete")
+
+
+def _check_trajectory(chain, trajectory):
+    """(t (T,), q, qd, qdd (..., T, n), tick seconds), checked."""
+    if not isinstance(trajectory, Trajectory):
+        raise JaxkinError(
+            f"trajectory: expected a jk.traj.Trajectory, got {type(trajectory).__name__}"
+        )
+    n = chain.dof
+    q = v.as_float(trajectory.q, "trajectory")
+    if q.ndim < 2 or q.shape[-1] != n:
+        raise JaxkinError(
+            f"trajectory: expected q of shape (..., T, {n}) for a chain of {n} joints, "
+            f"got shape {tuple(q.shape)}"
+        )
+    if q.shape[-2] < 2:
+        raise JaxkinError(f"trajectory: expected at least 2 samples, got {q.shape[-2]}")
+    fields = {"q": q}
+    for name in ("qd", "qdd"):
+        arr = v.as_float(getattr(trajectory, name), f"trajectory.{name}").astype(q.dtype)
+        if arr.shape != q.shape:
+            raise JaxkinError(
+                f"trajectory: expected {name} of the shape of q {tuple(q.shape)}, "
+                f"got shape {tuple(arr.shape)}"
+            )
+        fields[name] = arr
+    t = v.as_float(trajectory.t, "trajectory.t")
+    if v.is_tracer(t):
+        raise JaxkinError("trajectory: t must be concrete (replay reads the control rate from it)")
+    times = np.asarray(t, np.float64)
+    if times.shape[-1:] != q.shape[-2:-1]:
+        raise JaxkinError(
+            f"trajectory: expected t of shape (..., {q.shape[-2]}), got shape {times.shape}"
+        )
+    for name, arr in (("t", times), *fields.items()):
+        if not v.is_tracer(arr) and not np.all(np.isfinite(np.asarray(arr))):
+            raise JaxkinError(f"trajectory: expected finite values, {name} has NaN or inf")
+    rows = times.reshape(-1, times.shape[-1])
+    steps = np.diff(rows, axis=-1)
+    tick = float(steps.mean())
+    if not tick > 0 or np.max(np.abs(steps - tick)) > 1e-6 * tick:
+        raise JaxkinError(
+            f"trajectory: expected t evenly spaced and increasing, the same in every row of a "
+            f"batch; got steps from {steps.min()} to {steps.max()} s"
+        )
+    return jnp.asarray(rows[0], q.dtype), fields["q"], fields["qd"], fields["qdd"], tick
+
+
+def _check_limit(torque_limit, n):
+    """(n,) float64 limits, inf where unlimited."""
+    if torque_limit is None:
+        return np.full(n, np.inf)
+    lim = np.asarray(v.as_float(torque_limit, "torque_limit"), np.float64)
+    if lim.ndim > 1 or (lim.ndim == 1 and lim.shape != (n,)):
+        raise JaxkinError(f"torque_limit: expected a scalar or shape ({n},), got shape {lim.shape}")
+    if np.any(np.isnan(lim)) or np.any(lim < 0):
+        raise JaxkinError(f"torque_limit: expected values >= 0 (inf: none), got {lim.tolist()}")
+    return np.broadcast_to(lim, (n,)).copy()
+
+
+def _check_tau(tau, controller, shape):
+    if tau is None:
+        return None
+    if controller != "torque":
+        raise JaxkinError(f"tau: only used with controller='torque', got controller={controller!r}")
+    arr = v.as_float(tau, "tau")
+    if arr.shape != shape:
+        raise JaxkinError(f"tau: expected the shape of trajectory.q {shape}, got {arr.shape}")
+    if not v.is_tracer(arr) and not np.all(np.isfinite(np.asarray(arr))):
+        raise JaxkinError("tau: expected finite values")
+    return arr
