@@ -1,0 +1,164 @@
+"""Host-side checks for the plots: every input becomes a float64 NumPy array once, here."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import numpy as np
+
+from .._errors import JaxkinError
+from .._kinematics import fk, jacobian
+
+# One compiled program per chain and padded length (see `_padded`), instead of the
+# dozens of small eager compiles a new length costs otherwise.
+_fk = jax.jit(fk)
+_jacobian = jax.jit(jacobian)
+
+REPLAY_FIELDS = ("t", "q_cmd", "q", "qd", "tau", "ee", "ee_cmd", "tau_limit")
+
+
+def check_chain(chain):
+    if not hasattr(chain, "_frames") or not hasattr(chain, "joints"):
+        raise JaxkinError(
+            f"chain: expected a chain from jk.planar or jk.load, got {type(chain).__name__}"
+        )
+
+
+def array(x, name: str, *, finite: bool = True) -> np.ndarray:
+    """`x` as a float64 NumPy array; non-numeric or (if `finite`) NaN/inf data raise."""
+    try:
+        arr = np.asarray(x)
+    except (TypeError, ValueError) as exc:
+        raise JaxkinError(
+            f"{name}: expected a numeric array, got {type(x).__name__} ({exc})"
+        ) from None
+    if arr.dtype.kind not in "fiu":
+        raise JaxkinError(f"{name}: expected a real array, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
+    bad = ~np.isfinite(arr)
+    if finite and bad.any():
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise JaxkinError(
+            f"{name}: expected finite values, got {int(bad.sum())} NaN/inf (first at index {first})"
+        )
+    return arr
+
+
+def positive_int(x, name: str) -> int:
+    if isinstance(x, bool) or not isinstance(x, int | np.integer) or x < 1:
+        raise JaxkinError(f"{name}: expected a positive int, got {x!r}")
+    return int(x)
+
+
+class Motion(NamedTuple):
+    """One joint motion: `t` (T,) (sample indices when `timed` is False), `q` and `qd` (T, n)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray | None
+    timed: bool
+
+
+def _is_trajectory(x) -> bool:
+    return all(hasattr(x, f) for f in ("t", "q", "qd", "qdd"))
+
+
+def motion(chain, Q, t=None, qd=None, *, min_steps: int = 1) -> Motion:
+    """Check a motion given as a (T, n) array or a `jk.traj.Trajectory` (its t and qd)."""
+    check_chain(chain)
+    n = chain.dof
+    if _is_trajectory(Q):
+        for given, name in ((t, "t"), (qd, "qd")):
+            if given is not None:
+                raise JaxkinError(f"{name}: the Trajectory passed as Q has its own {name}")
+        t, qd, Q = Q.t, Q.qd, Q.q
+    q = array(Q, "Q")
+    if q.ndim != 2 or q.shape[1] != n or q.shape[0] < min_steps:
+        hint = "; plot one motion of a batch, e.g. Q[0]" if q.ndim == 3 else ""
+        raise JaxkinError(
+            f"Q: expected shape (T, {n}) with T >= {min_steps} for a chain of {n} joints, "
+            f"got shape {q.shape}{hint}"
+        )
+    steps = q.shape[0]
+    if qd is not None:
+        qd = array(qd, "qd")
+        if qd.shape != q.shape:
+            raise JaxkinError(f"qd: expected the shape of Q, {q.shape}, got {qd.shape}")
+    if t is None:
+        return Motion(np.arange(steps, dtype=np.float64), q, qd, False)
+    t = array(t, "t")
+    if t.shape != (steps,):
+        raise JaxkinError(f"t: expected shape ({steps},), one time per row of Q, got {t.shape}")
+    if steps > 1 and not np.all(np.diff(t) > 0):
+        raise JaxkinError("t: expected strictly increasing times (seconds)")
+    return Motion(t, q, qd, True)
+
+
+def _padded(f, chain, q: np.ndarray) -> np.ndarray:
+    """`f(chain, q)` for (T, n) `q`, computed on T rounded up to a power of two (>= 16)."""
+    steps = len(q)
+    size = max(16, 1 << (steps - 1).bit_length())
+    q = np.concatenate([q, np.repeat(q[-1:], size - steps, axis=0)])
+    return np.asarray(f(chain, q))[:steps]
+
+
+def frame_points(chain, q: np.ndarray) -> np.ndarray:
+    """(T, n+2, d) points to draw an arm through: the base, then the n+1 frame origins."""
+    frames = _padded(_fk, chain, q)
+    if chain.planar:
+        pos, base = frames[..., :2], np.asarray(chain.base)[:2]
+    else:
+        pos, base = frames[..., :3, 3], np.zeros(3)
+    base = np.broadcast_to(base, (*pos.shape[:-2], 1, pos.shape[-1]))
+    return np.concatenate([base, pos], axis=-2)
+
+
+def ee_jacobian(chain, q: np.ndarray) -> np.ndarray:
+    """(T, task_dim, n) end-effector Jacobians."""
+    return _padded(_jacobian, chain, q)
+
+
+def replay_arrays(rep, index) -> dict[str, np.ndarray]:
+    """The fields of one (T-long) replay; `index` picks one of a batch."""
+    missing = [f for f in REPLAY_FIELDS if not hasattr(rep, f)]
+    if missing:
+        raise JaxkinError(
+            f"rep: expected a jk.sim.Replay (fields {', '.join(REPLAY_FIELDS)}), "
+            f"got {type(rep).__name__}"
+        )
+    # tau_limit may be inf (unlimited); NaN is checked below
+    data = {f: array(getattr(rep, f), f"rep.{f}", finite=f != "tau_limit") for f in REPLAY_FIELDS}
+    batched = data["q"].ndim == 3
+    if batched:
+        size = data["q"].shape[0]
+        if isinstance(index, bool) or not isinstance(index, int | np.integer):
+            raise JaxkinError(f"index: expected an int, got {index!r}")
+        if not -size <= index < size:
+            raise JaxkinError(f"index: expected an index into a batch of {size}, got {index}")
+        data = {f: a[index] if a.ndim else a for f, a in data.items()}
+    elif index != 0:
+        raise JaxkinError(f"index: rep is a single replay, so index must be 0, got {index!r}")
+    steps, n = data["q"].shape if data["q"].ndim == 2 else (None, None)
+    if steps is None:
+        raise JaxkinError(f"rep.q: expected shape (T, n), got {data['q'].shape}")
+    d = data["ee"].shape[-1] if data["ee"].ndim == 2 else None
+    want = {
+        "t": (steps,),
+        "q_cmd": (steps, n),
+        "qd": (steps, n),
+        "tau": (steps, n),
+        "ee": (steps, d if d in (2, 3) else 2),
+        "ee_cmd": (steps, d if d in (2, 3) else 2),
+        "tau_limit": (n,),
+    }
+    for f, shape in want.items():
+        if data[f].shape != shape:
+            raise JaxkinError(
+                f"rep.{f}: expected shape {shape} to match rep.q {data['q'].shape}, "
+                f"got {data[f].shape}"
+            )
+    lim = data["tau_limit"]
+    if np.isnan(lim).any() or (lim <= 0).any():
+        raise JaxkinError(f"rep.tau_limit: expected positive limits (inf: none), got {lim}")
+    return data
