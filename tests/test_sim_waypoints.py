@@ -60,9 +60,10 @@ def test_drawn_star_passes_every_point(star_drawn):
     np.testing.assert_allclose(np.asarray(rep.ee_cmd)[at], pts, atol=1e-5)
     # the logged tip is the fk of the logged joints (NumPy closed form)
     np.testing.assert_allclose(np.asarray(rep.ee), fk_xy(np.asarray(rep.q)), atol=1e-12)
-    # the simulated tip: within 1 mm of each point at its tick. The segments run at about
-    # 0.48 m/s (0.95 m in 2 s), so a log one tick off would miss by ~5 mm: 1 mm also
-    # checks that row k is the state measured when command k is sent.
+    # the simulated tip: within 1 mm of each point at its tick (measured: < 0.1 mm). The
+    # segments run at about 0.48 m/s (0.95 m in 2 s), so a log one tick early misses by
+    # ~4.8 mm and one tick late by ~1.8 mm (the tip is still turning the corner): 1 mm
+    # also checks that row k is the state measured when command k is sent.
     miss = np.linalg.norm(np.asarray(rep.ee)[at] - pts, axis=1)
     assert miss.max() < 1e-3, miss
     # between the points the tip draws straight lines: the commanded path is on them
