@@ -51,7 +51,8 @@ def replay(rep, *, chain=None, index=0, show=False):
     _arm.plot_points(ws, r["ee_cmd"][:1], "o", color="black", label="start")
     _arm.fit_limits(ws, np.concatenate([r["ee"], r["ee_cmd"]]))
     err = float(np.linalg.norm(r["ee"] - r["ee_cmd"], axis=1).max())
-    ws.set_title(f"End-effector path (largest error {1000 * err:.3g} mm)")
+    size = f"{1000 * err:.3g} mm" if err < 0.1 else f"{err:.3g} m"
+    ws.set_title(f"End-effector path (largest error {size})")
     _arm.legend_below(ws, ncols=3)
 
     axes = [fig.add_subplot(grid[i, j]) for i, j in ((0, 1), (1, 0), (1, 1))]
@@ -90,7 +91,7 @@ def replay(rep, *, chain=None, index=0, show=False):
     )
     saturated = int(sum((np.abs(r["tau"]) >= r["tau_limit"]).sum(0)))
     ax_tau.set_title(
-        f"Joint torques ({saturated} samples at the limit)"
+        f"Joint torques (x: {saturated} samples at the limit)"
         if limited
         else "Joint torques (no limits)"
     )

@@ -10,9 +10,9 @@ from ._trajectory import snapshot_indices, when
 
 
 def _nice(x: float) -> float:
-    """The largest of 1, 2 or 5 times a power of ten that is at most `x`."""
+    """The largest of 1, 2, 3 or 5 times a power of ten that is at most `x`."""
     power = 10.0 ** np.floor(np.log10(x))
-    return float(max(m for m in (1.0, 2.0, 5.0) if m * power <= x * (1 + 1e-9)) * power)
+    return float(max(m for m in (1.0, 2.0, 3.0, 5.0) if m * power <= x * (1 + 1e-9)) * power)
 
 
 def sample_velocities(chain, Q, qd=None, *, t=None, every=None, show=False):
@@ -53,10 +53,10 @@ def sample_velocities(chain, Q, qd=None, *, t=None, every=None, show=False):
     time_unit = "s" if m.timed else "samples"
 
     # an arrow shows where the tip goes in `dt` at that speed: the longest is shorter
-    # than the gap between arrows (so they do not run into each other) and 1/6 of the view
+    # than the gap between arrows (so they do not run into each other) and 1/5 of the view
     extent = max(float(np.ptp(pts.reshape(-1, dim), axis=0).max()), 1e-3)
     gaps = np.linalg.norm(np.diff(ee[arrows], axis=0), axis=-1)
-    room = min(extent / 6.0, 0.8 * float(np.median(gaps)) or extent)
+    room = min(extent / 5.0, 0.9 * float(np.median(gaps)) or extent)
     vmax = float(np.linalg.norm(v_jac[arrows], axis=-1).max())
     dt = _nice(room / vmax) if vmax > 0 else 1.0
 
@@ -80,7 +80,9 @@ def sample_velocities(chain, Q, qd=None, *, t=None, every=None, show=False):
             scale_units="xy",
             scale=1.0 / dt,
             color="C3",
-            width=0.006,
+            width=0.007,
+            headwidth=4,
+            headlength=5,
             label=label,
             zorder=4,
             gid="velocity",
@@ -114,7 +116,10 @@ def sample_velocities(chain, Q, qd=None, *, t=None, every=None, show=False):
             gid=f"v_path_{name}",
         )
     gap = float(np.abs(v_jac - v_path).max())
-    ax.set_title(f"Jacobian vs differentiated path (max gap {gap:.2g} m{per})")
+    ax.set_title(
+        f"From the Jacobian (lines) and from differentiating the path (dots)\n"
+        f"largest gap {gap:.2g} m{per} (finite differences are not exact)"
+    )
     ax.set_xlabel(_arm.time_label(m.timed))
     ax.set_ylabel(f"end-effector velocity (m{per})")
     ax.grid(True, alpha=0.3)
