@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -133,6 +134,11 @@ def _check_one(tr: Trajectory, vlim, alim, jlim, at_rest: bool):
     )
 
 
+@partial(jax.jit, static_argnames=("at_rest",))
+def _check_batch(flat, vlim, alim, jlim, *, at_rest):
+    return jax.vmap(lambda tr: _check_one(tr, vlim, alim, jlim, at_rest))(flat)
+
+
 def check_limits(trajectory, *, velocity=None, acceleration=None, jerk=None, at_rest=True):
     """Where a trajectory exceeds joint velocity, acceleration or jerk limits.
 
@@ -166,7 +172,7 @@ def check_limits(trajectory, *, velocity=None, acceleration=None, jerk=None, at_
     lims = [_limit(x, name, n, dt) for name, x in given.items()]
     batch = q.shape[:-2]
     flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[len(batch) :]), trajectory)
-    rep = jax.vmap(lambda tr: _check_one(tr, *lims, bool(at_rest)))(flat)
+    rep = _check_batch(flat, *lims, at_rest=bool(at_rest))
     out = jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), rep)
     return dataclasses.replace(
         out, velocity_limit=lims[0], acceleration_limit=lims[1], jerk_limit=lims[2]

@@ -64,14 +64,16 @@ def linear_joint(q_start, q_end, steps):
 
 @partial(jax.jit, static_argnames=("kind", "steps", "opts"))
 def _workspace_line(chain, q_start, goal, key, *, kind, steps, opts):
-    """Flat batch: q_start (B, n), goal (B, ...). Returns an IKResult (B, steps)."""
+    """Flat batch: q_start (B, n), goal (B, ...). Returns (IKResult, targets), (B, steps)."""
 
     def one(q0, g):
         a = ws.start_goal(chain, kind, q0)
         s = jnp.linspace(0.0, 1.0, steps, dtype=g.dtype)
         targets = jax.vmap(lambda si: ws.point_at(chain, kind, a.astype(g.dtype), g, si))(s)
-        return ws.solve_along(chain, targets, q0, key, opts)
+        return ws.solve_along(chain, kind, targets, q0, key, opts), targets
 
+    if q_start.shape[0] == 1:  # the common single path compiles faster without `vmap`
+        return jax.tree_util.tree_map(lambda x: x[None], one(q_start[0], goal[0]))
     return jax.vmap(one)(q_start, goal)
 
 
@@ -137,13 +139,8 @@ def linear_workspace(chain, q_start, goal, steps, *, full_output=False, **ik_opt
     dt = jnp.result_type(q_start, goal, chain.limits)
     flat_q = jnp.broadcast_to(q_start, batch + (chain.dof,)).reshape(size, chain.dof).astype(dt)
     flat_g = jnp.broadcast_to(goal, batch + gshape).reshape((size,) + gshape).astype(dt)
-    res = _workspace_line(chain, flat_q, flat_g, key, kind=kind, steps=steps, opts=opts)
+    res, targets = _workspace_line(chain, flat_q, flat_g, key, kind=kind, steps=steps, opts=opts)
     if not full_output:
-
-        def target(b, i):
-            a = ws.start_goal(chain, kind, flat_q[b])
-            return ws.point_at(chain, kind, a.astype(dt), flat_g[b], i / (steps - 1))
-
-        raise_unreached(res, target, "goal", lambda i: f"step {i} of {steps}")
+        raise_unreached(res, lambda b, i: targets[b, i], "goal", lambda i: f"step {i} of {steps}")
     res = jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), res)
     return (res.q, res) if full_output else res.q

@@ -6,6 +6,9 @@ broadcast over `t` and `duration`, and trace under `jit`, `vmap` and `grad`.
 
 from __future__ import annotations
 
+from functools import partial
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -47,6 +50,7 @@ def check_positive(x, name: str, what: str) -> float:
     return value
 
 
+@partial(jax.jit, static_argnames=("kind", "blend"))
 def scaling(kind: str, t, duration, blend: float = 0.25):
     """`time_scaling` without the checks: (s, sdot, sddot), all broadcast."""
     dt = jnp.result_type(t, duration)

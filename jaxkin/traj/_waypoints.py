@@ -140,13 +140,15 @@ def _workspace_motion(chain, q_start, points, key, seg, local, t, *, kind, profi
         s, sd, sdd = _scaled(profile, blend, m, rate, local, dt)
         seg_a, seg_b = anchors[seg], anchors[seg + 1]
         targets = jax.vmap(lambda x, y, si: ws.point_at(chain, kind, x, y, si))(seg_a, seg_b, s)
-        res = ws.solve_along(chain, targets, q0, key, opts)
+        res = ws.solve_along(chain, kind, targets, q0, key, opts)
         dx = jax.vmap(lambda x, y: ws.tangent(chain, kind, x, y))(seg_a, seg_b)
         qd, qdd = jax.vmap(lambda q, xd, xdd: ws.joint_rates(chain, kind, q, xd, xdd))(
             res.q, dx * sd[:, None], dx * sdd[:, None]
         )
         return t.astype(dt), res.q, qd, qdd, res, targets
 
+    if q_start.shape[0] == 1:  # the common single motion compiles faster without `vmap`
+        return jax.tree_util.tree_map(lambda x: x[None], one(q_start[0], points[0]))
     return jax.vmap(one)(q_start, points)
 
 

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from .. import _validate as v
 from .._errors import JaxkinError
-from .._ik import ik
+from .._ik import ik, residual
 from .._kinematics import end_effector
 from .._linalg import spd_solve
 from .._so3 import log as so3_log
@@ -133,20 +133,36 @@ def tangent(chain, kind: str, a, b):
     return jnp.concatenate([b[:3, 3] - a[:3, 3], phi])
 
 
-def solve_along(chain, targets, q_start, key, opts):
+def solve_along(chain, kind: str, targets, q_start, key, opts):
     """IK at every target in turn, each warm-started from the answer before.
+
+    The warm start is the previous answer moved along the path by a midpoint (RK2) step
+    of the velocity field dq = J^+ dx (dx the target increment), kept only when it lands
+    closer to the target than the previous answer itself (so a step past a singularity
+    falls back to the plain warm start). For a redundant chain this keeps the path on
+    the min-norm flow that `joint_rates` reports, to second order in the step.
 
     `targets` (T, ...), `q_start` (n,). Returns the `IKResult` of every step, (T, ...).
     """
     kwargs = dict(opts)
     if key is not None:
         kwargs["key"] = key
+    dt = jnp.result_type(q_start, targets)
+    prev = jnp.concatenate([targets[:1], targets[:-1]], 0)
+    dx = jax.vmap(lambda a, b: tangent(chain, kind, a, b))(prev, targets)
 
-    def step(q, target):
-        res = ik(chain, target, q, **kwargs)
+    def step(q, inputs):
+        target, d = inputs
+        e0, jac = residual(chain, kind, target, q)
+        mid = q + 0.5 * _pinv_apply(jac.astype(dt), d)
+        _, jac_mid = residual(chain, kind, target, mid)
+        pred = q + _pinv_apply(jac_mid.astype(dt), d)
+        e1, _ = residual(chain, kind, target, pred)
+        better = jnp.sum(e1 * e1) < jnp.sum(e0 * e0)  # False for NaN
+        res = ik(chain, target, jnp.where(better, pred, q), **kwargs)
         return res.q, res
 
-    _, res = jax.lax.scan(step, q_start.astype(jnp.result_type(q_start, targets)), targets)
+    _, res = jax.lax.scan(step, q_start.astype(dt), (targets, dx))
     return res
 
 
