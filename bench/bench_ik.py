@@ -19,6 +19,7 @@ On the GPU machine (bench/README.md): ``--peers ptk --ptk-device cuda --ptk-dtyp
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -66,7 +67,7 @@ def _pose_errors(T, target):
 
 
 def run_peers(args, problem_path: str, out_path: str, retries: int) -> dict | None:
-    python = args.peers_python
+    python = shutil.which(args.peers_python) or args.peers_python  # a name on PATH, or a path
     if not os.path.exists(python):
         print(f"peers: not installed ({python} missing); run `bash bench/peers/setup.sh`\n")
         return None
