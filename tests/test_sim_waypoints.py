@@ -127,8 +127,9 @@ def test_hardware_without_hebi_raises_what_it_looked_for():
         lambda: jk.sim.repeat_waypoints(ARM, WP, use_simulator=False, **HEBI),
         lambda: jk.sim.play_through_workspace_waypoints(ARM, PTS, use_simulator=False, **HEBI),
     ):
-        with pytest.raises(jk.JaxkinError, match=r"(pip install hebi-py|answered).*J1_base"):
+        with pytest.raises(jk.JaxkinError, match=r"J1_base.*J2_elbow.*'Arm'") as err:
             call()
+        assert "pip install hebi-py" in str(err.value) or "answered within" in str(err.value)
 
 
 @pytest.mark.parametrize(

@@ -64,10 +64,12 @@ def _looked_for(families, names) -> str:
 def _import_hebi(families, names):
     try:
         import hebi
-    except ImportError:
+    except ImportError as exc:
+        missing = getattr(exc, "name", None) == "hebi"
         raise JaxkinError(
             "use_simulator=False needs the HEBI Python API (pip install hebi-py), which is "
-            f"not installed; it would look up modules {names} of {_looked_for(families, names)}"
+            + ("not installed" if missing else f"installed but does not import ({exc})")
+            + f"; it would look up modules {names} of {_looked_for(families, names)}"
         ) from None
     return hebi
 
