@@ -77,6 +77,22 @@ def numpy_planar_frames(q, lengths, offsets, base):
     return out
 
 
+def fk_error(arm, q) -> float:
+    """Largest frame-position error of float32 `jk.fk` on this device against float64
+    NumPy (closed form for planar arms, the URDF chain of bench/peers for the Panda)."""
+    got = np.asarray(jax.jit(jk.fk)(arm, q), np.float64)
+    q64 = np.asarray(q, np.float64)
+    if arm.planar:
+        ref = numpy_planar_frames(q64, *(np.asarray(x, np.float64) for x in (
+            arm.link_lengths, arm.offsets, arm.base)))  # fmt: skip
+        return float(np.abs(got[..., :2] - ref[..., :2]).max())
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "peers"))
+    from run_peers import UrdfChain
+
+    ref = UrdfChain(panda_urdf(), "panda_link8").fk(q64)
+    return float(np.abs(got[..., -1, :3, 3] - ref[..., :3, 3]).max())
+
+
 class MujocoLoop:
     """A Python loop over C MuJoCo's `mj_kinematics`, reading one body's pose."""
 
@@ -253,6 +269,7 @@ def section_throughput(args):
             for batch in args.sizes:
                 q = jnp.asarray(random_q(arm, batch))
                 t = time_jit(f, arm, q, runs=args.runs)
+                err = fk_error(arm, q[:1000]) if fname.startswith("fk") else None
                 # the least memory traffic a kernel can have: read q once, write the outputs
                 out = jax.eval_shape(f, arm, q)
                 moved = q.nbytes + sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(out))
@@ -266,6 +283,7 @@ def section_throughput(args):
                         fmt_seconds(t.median_s),
                         fmt_rate(batch / t.best_s),
                         f"{moved / t.best_s / 1e9:.3g}",
+                        "-" if err is None else f"{err:.1e}",
                     ]
                 )
                 print(" | ".join(rows[-1]), flush=True)
@@ -280,6 +298,7 @@ def section_throughput(args):
             "median",
             "configs/s (best)",
             "GB/s (q in + out)",
+            "max pos error (m)",
         ],
         rows,
         title="throughput, float32, jitted public functions",
