@@ -133,6 +133,15 @@ def test_trajectory_every_trajectory_and_axes(arm, motion):
     fig = jk.plot.trajectory(arm, q)
     assert "sample" in fig.axes[1].get_xlabel()
     np.testing.assert_array_equal(by_gid(fig.axes[1], "joint")[2].get_xdata(), np.arange(T))
+    # figures stay out of pyplot (nothing to close) unless shown
+    import matplotlib.pyplot as plt
+
+    before = set(plt.get_fignums())
+    jk.plot.trajectory(arm, q, every=3)
+    assert set(plt.get_fignums()) == before
+    shown = jk.plot.trajectory(arm, q, show=True)  # Agg: plt.show() returns at once
+    assert plt.get_fignums() and plt.fignum_exists(shown.number)
+    plt.close(shown)
     # into given axes: only the arm panel
     from matplotlib.figure import Figure
 
@@ -291,6 +300,14 @@ def test_replay_batch_picks_index(replay_data):
         fig = jk.plot.replay(batch, index=index)
         np.testing.assert_array_equal(by_gid(fig.axes[1], "q")[0].get_ydata(), src["q"][:, 0])
     assert "m if prismatic" in fig.axes[1].get_ylabel()  # no chain: units of both kinds
+    # times and limits shared by the batch may come without its axis
+    shared = Replay(
+        **{k: r[k] if k in ("t", "tau_limit") else np.stack([r[k], other[k]]) for k in r}
+    )
+    fig = jk.plot.replay(shared, index=1)
+    np.testing.assert_array_equal(
+        by_gid(fig.axes[1], "q")[0].get_xydata(), np.c_[r["t"], other["q"][:, 0]]
+    )
     with pytest.raises(jk.JaxkinError, match="^index"):
         jk.plot.replay(batch, index=2)
     with pytest.raises(jk.JaxkinError, match="^index"):

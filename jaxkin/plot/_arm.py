@@ -95,7 +95,7 @@ def joint_labels(chain) -> list[str]:
     """Legend labels: "joint 1 (revolute)", with the joint's name for a loaded chain."""
     names = getattr(chain, "joint_names", ()) or ("",) * chain.dof
     return [
-        f"joint {i + 1}{' ' + name if name else ''} ({KIND[kind]})"
+        f"joint {i + 1}{': ' + name if name else ''} ({KIND[kind]})"
         for i, (name, kind) in enumerate(zip(names, chain.joints, strict=True))
     ]
 

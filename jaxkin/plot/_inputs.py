@@ -129,29 +129,25 @@ def replay_arrays(rep, index) -> dict[str, np.ndarray]:
         )
     # tau_limit may be inf (unlimited); NaN is checked below
     data = {f: array(getattr(rep, f), f"rep.{f}", finite=f != "tau_limit") for f in REPLAY_FIELDS}
-    batched = data["q"].ndim == 3
-    if batched:
+    if data["q"].ndim == 3:
         size = data["q"].shape[0]
         if isinstance(index, bool) or not isinstance(index, int | np.integer):
             raise JaxkinError(f"index: expected an int, got {index!r}")
         if not -size <= index < size:
             raise JaxkinError(f"index: expected an index into a batch of {size}, got {index}")
-        data = {f: a[index] if a.ndim else a for f, a in data.items()}
+        # a field shared by the batch (t, tau_limit) may come without the batch axis
+        data = {
+            f: a[index] if a.ndim > (1 if f in ("t", "tau_limit") else 2) else a
+            for f, a in data.items()
+        }
     elif index != 0:
         raise JaxkinError(f"index: rep is a single replay, so index must be 0, got {index!r}")
-    steps, n = data["q"].shape if data["q"].ndim == 2 else (None, None)
-    if steps is None:
+    if data["q"].ndim != 2:
         raise JaxkinError(f"rep.q: expected shape (T, n), got {data['q'].shape}")
-    d = data["ee"].shape[-1] if data["ee"].ndim == 2 else None
-    want = {
-        "t": (steps,),
-        "q_cmd": (steps, n),
-        "qd": (steps, n),
-        "tau": (steps, n),
-        "ee": (steps, d if d in (2, 3) else 2),
-        "ee_cmd": (steps, d if d in (2, 3) else 2),
-        "tau_limit": (n,),
-    }
+    steps, n = data["q"].shape
+    d = data["ee"].shape[-1] if data["ee"].ndim == 2 and data["ee"].shape[-1] == 3 else 2
+    want = {"t": (steps,), "q_cmd": (steps, n), "qd": (steps, n), "tau": (steps, n)}
+    want |= {"ee": (steps, d), "ee_cmd": (steps, d), "tau_limit": (n,)}
     for f, shape in want.items():
         if data[f].shape != shape:
             raise JaxkinError(
