@@ -213,23 +213,25 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--no-planar", action="store_true", help="skip the planar table")
     parser.add_argument(
-        "--lanes", type=int, help="experiment: work-queue slots (default: jaxkin's choice)"
+        "--plan", choices=("cpu", "accelerator"), help="experiment: force jaxkin's IK plan"
     )
+    parser.add_argument("--wide", type=int, help="experiment: the accelerator plan's slots")
     parser.add_argument(
         "--unroll", action="store_true", help="experiment: unroll the spatial joint scan"
     )
     args = parser.parse_args(argv)
     args.ptk_retries = [int(r) for r in args.ptk_retries.split(",")]
-    if args.lanes:
-        from jaxkin import _ik
+    from jaxkin import _ik
 
-        _ik._lane_count = lambda size: min(size, args.lanes)
+    _ik._PLAN_FOR = args.plan or _ik._PLAN_FOR
+    _ik._WIDE = args.wide or _ik._WIDE
     if args.unroll:
         from jaxkin import _spatial
 
         _spatial._SCAN_UNROLL = True
     print_environment()
-    print(f"lanes: {args.lanes or 'default'}; spatial scan unrolled: {args.unroll}\n")
+    plan = _ik._PLAN_FOR or f"by backend ({jax.default_backend()})"
+    print(f"IK plan: {plan}, wide {_ik._WIDE}; spatial scan unrolled: {args.unroll}\n")
     for i, n in enumerate(int(float(x)) for x in args.n.split(",")):
         if i:  # the peers run once, at the first size
             args.peers = ""

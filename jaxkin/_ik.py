@@ -175,13 +175,44 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     """
     n = chain.dof
     dt = q0.dtype
-    lo, hi = chain.limits[:, 0].astype(dt), chain.limits[:, 1].astype(dt)
     if opts.restarts:
         box_lo, box_hi = (b.astype(dt) for b in _seed_box(chain))
         draw = lambda k: jax.random.uniform(k, (opts.restarts, n), dt, box_lo, box_hi)  # noqa: E731
         seeds = jnp.concatenate([q0[:, None], jax.vmap(draw)(keys)], 1)  # (B, K+1, n)
     else:
         seeds = q0[:, None]
+    size, n_seeds = seeds.shape[:2]
+    groups, lanes = _plan(size, n_seeds)
+    if groups > 1:
+        # seeds side by side: target b becomes `groups` items, item j trying the seeds
+        # j, j + groups, ... in turn (the last seed repeated to fill the rows)
+        per = -(-n_seeds // groups)
+        fill = jnp.repeat(seeds[:, -1:], groups * per - n_seeds, 1)
+        seeds = jnp.concatenate([seeds, fill], 1).reshape(size, per, groups, n)
+        seeds = seeds.transpose(0, 2, 1, 3).reshape(size * groups, per, n)
+        target = jnp.repeat(target, groups, 0)
+    q, e, its = _queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step)
+    if groups == 1:
+        return q, e, its
+    # per target, the first item that converged, else the one of least cost
+    q, e, its = (x.reshape((size, groups) + x.shape[1:]) for x in (q, e, its))
+    pos, rot = _split_errors(chain, opts.kind, e)
+    ok = (pos <= tol_pos) & (rot <= tol_rot)
+    cost = jnp.where(ok, -1.0, jnp.sum(e * e, -1))
+    best = jnp.argmin(jnp.where(jnp.isnan(cost), jnp.inf, cost), 1)
+    pick = lambda x: jnp.take_along_axis(x, best.reshape((size, 1) + (1,) * (x.ndim - 2)), 1)[:, 0]  # noqa: E731
+    return pick(q), pick(e), jnp.sum(its, 1)
+
+
+def _queue(opts: _Options, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
+    """The work queue over items: target (B, ...), seeds (B, S, n) tried in turn.
+
+    Returns (q (B, n), e (B, m), iterations (B,)) as `_solve`.
+    """
+    dt = seeds.dtype
+    lo, hi = chain.limits[:, 0].astype(dt), chain.limits[:, 1].astype(dt)
+    last_seed = seeds.shape[1] - 1
+    q0 = seeds[:, 0]
     project = (lambda q: jnp.clip(q, lo, hi)) if opts.limits else (lambda q: q)
     eps = jnp.finfo(dt).eps
 
@@ -231,9 +262,8 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     # (converged, or out of seeds) writes its answer and takes the next target. A
     # batch then costs about its total work, not lanes x the slowest element's work.
     size = q0.shape[0]
-    lanes = _lane_count(size)
     # every seed gets max_iters steps; moving on to a seed costs one evaluation more
-    budget = (max_iters + 1) * (opts.restarts + 1)
+    budget = (max_iters + 1) * (last_seed + 1)
     # the slots start empty and load their first targets in the loop's first iteration,
     # so the kernel appears once in the compiled program, not twice
     e_shape, jac_shape, _ = jax.eval_shape(evaluate, q0[:lanes], target[:lanes])
@@ -249,7 +279,7 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     )  # fmt: skip
 
     def finished(s):
-        last = (s["seed"] >= opts.restarts) & attempt_over(s)
+        last = (s["seed"] >= last_seed) & attempt_over(s)
         done = converged(s["e"]) | last | (s["it"] >= budget)
         return (s["idx"] < size) & ~s["load"] & done
 
@@ -265,7 +295,7 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
         idx = jnp.where(fin, jnp.minimum(nxt, size), s["idx"])
         refill = (fin & (idx < size)) | s["load"]  # a new target in the slot
         # 2. slots whose attempt stalled move on to their next seed
-        reseed = ~fin & attempt_over(s) & (s["seed"] < opts.restarts)
+        reseed = ~fin & attempt_over(s) & (s["seed"] < last_seed)
         seed = jnp.where(refill, 0, jnp.where(reseed, s["seed"] + 1, s["seed"]))
         fresh = refill | reseed
         safe = jnp.minimum(idx, size - 1)
@@ -331,11 +361,36 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
 
 
 def _lane_count(size: int) -> int:
-    """Slots of the work queue: an eighth of the batch, at least 256 (or the batch).
+    """Slots of the work queue on a CPU: an eighth of the batch, at least 256 (or the batch).
 
     Fewer slots waste less work on the tail but run more, shorter loop iterations.
     """
     return min(size, max(256, -(-size // 8)))
+
+
+#: slots that keep an accelerator busy (GPU: one loop iteration costs about the same
+#: from a few thousand up to this many slots; bench/bench_ik.py --wide)
+_WIDE = 1 << 17
+#: "cpu" or "accelerator" to force a plan (tests, bench); None: by the default backend
+_PLAN_FOR = None
+
+
+def _plan(size: int, n_seeds: int) -> tuple[int, int]:
+    """(groups, lanes): how many seeds of a target run side by side, and the slots.
+
+    On a CPU the seeds run one after another (a target stops at its first success, so
+    restarts cost only the targets that need them). An accelerator runs a few thousand
+    slots in the time of one, and a loop iteration costs launches and a synchronization
+    whatever its width: there a small batch runs its seeds side by side, so that it takes
+    about max_iters iterations instead of up to (restarts + 1) max_iters. The answers
+    then may differ from the CPU's (another seed may win) but meet the same tolerances.
+    """
+    plan = _PLAN_FOR or ("cpu" if jax.default_backend() == "cpu" else "accelerator")
+    if plan == "cpu":
+        return 1, _lane_count(size)
+    groups = max(1, min(n_seeds, _WIDE // max(size, 1)))
+    items = size * groups
+    return groups, min(items, max(_WIDE, -(-items // 8)))
 
 
 # Batched products of tiny matrices as broadcast products and short sums: XLA's CPU

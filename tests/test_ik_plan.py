@@ -1,0 +1,58 @@
+"""The accelerator plan of `jk.ik` (seeds side by side), exercised on the CPU.
+
+On a GPU, `jk.ik` runs a small batch's seeds side by side (`jaxkin._ik._plan`); this
+module forces that plan here and checks its answers against an independent NumPy fk.
+The plan is read when the solver is traced, so the solve uses a batch size of its own.
+"""
+
+import numpy as np
+import pytest
+
+import jaxkin as jk
+from jaxkin import _ik
+
+LENGTHS = np.array([1.0, 0.8, 0.5])
+ARM = jk.planar(LENGTHS)
+
+
+def _tip(q):
+    theta = np.cumsum(q, -1)
+    return np.stack([np.cos(theta) @ LENGTHS, np.sin(theta) @ LENGTHS], -1)
+
+
+def test_plan_arithmetic(monkeypatch):
+    monkeypatch.setattr(_ik, "_PLAN_FOR", "cpu")
+    assert _ik._plan(10_000, 17) == (1, 1250)  # one seed after another, B / 8 slots
+    monkeypatch.setattr(_ik, "_PLAN_FOR", "accelerator")
+    monkeypatch.setattr(_ik, "_WIDE", 64)
+    assert _ik._plan(8, 5) == (5, 40)  # every seed side by side, every item a slot
+    assert _ik._plan(23, 5) == (2, 46)
+    assert _ik._plan(1000, 5) == (1, 125)  # a large batch: a work queue again
+
+
+def test_side_by_side_seeds(monkeypatch):
+    monkeypatch.setattr(_ik, "_PLAN_FOR", "accelerator")
+    monkeypatch.setattr(_ik, "_WIDE", 64)
+    rng = np.random.default_rng(0)
+    reachable = _tip(rng.uniform(-np.pi, np.pi, (20, 3)))
+    far = np.array([[3.0, 0.0], [0.0, -2.5], [np.nan, 0.0]])
+    targets = np.concatenate([reachable, far])  # 23 targets: 2 items of 3 seeds each
+    # a start folded back on itself, so that many targets need a restart
+    q0 = np.array([0.0, np.pi, 0.0])
+    res = jk.ik(ARM, targets, q0, restarts=4, tol=1e-9, max_iters=30)
+    ok, q = np.asarray(res.success), np.asarray(res.q)
+    assert np.all(ok[:20]) and not np.any(ok[20:])
+    assert np.all(np.isfinite(q))
+    err = np.linalg.norm(_tip(q) - np.where(np.isnan(targets), 0.0, targets), axis=-1)
+    np.testing.assert_array_less(err[:20], 1e-8)
+    np.testing.assert_allclose(np.asarray(res.pos_error[:22]), err[:22], atol=1e-9)
+    # out of reach: the closest configuration, stretched towards the target
+    np.testing.assert_allclose(err[20:22], [3.0 - LENGTHS.sum(), 2.5 - LENGTHS.sum()], atol=1e-6)
+    assert np.all(np.asarray(res.iterations) >= 1)
+
+
+@pytest.mark.parametrize("plan", ["cpu", "accelerator"])
+def test_plan_override_is_read(monkeypatch, plan):
+    monkeypatch.setattr(_ik, "_PLAN_FOR", plan)
+    groups, _ = _ik._plan(4, 3)
+    assert (groups > 1) == (plan == "accelerator")
