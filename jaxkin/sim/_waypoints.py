@@ -1,10 +1,13 @@
 """Teach and repeat: joint waypoints and workspace points, replayed from where the arm is.
 
 `repeat_waypoints` moves through joint waypoints (`jk.traj.through_waypoints`);
-`play_through_workspace_waypoints` draws straight workspace segments through
-points (`jk.traj.through_workspace_points`, IK at every sample). Both start from
-the arm's current configuration `start` and replay the trajectory on the
-simulator (`jk.sim.replay`) or, with ``use_simulator=False``, on a HEBI arm.
+`play_through_workspace_waypoints` moves to the first point in joint space, then
+draws straight workspace segments through the others
+(`jk.traj.through_workspace_points`, IK at every sample). Both start from the
+arm's current configuration `start` and replay the trajectory on the simulator
+(`jk.sim.replay`) or, with ``use_simulator=False``, on a HEBI arm. Both take
+W segments for W points, so point k is reached at sample (k + 1) M,
+M = round(segment_duration * rate_hz) (200 for 2 s at 100 Hz), T = W M + 1.
 """
 
 from __future__ import annotations
