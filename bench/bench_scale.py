@@ -37,6 +37,7 @@ from _common import fmt_rate, fmt_seconds, print_environment, print_table
 
 LINKS = (1.0, 0.8, 0.5)
 HERE = os.path.dirname(os.path.abspath(__file__))
+_ik_solve_chunks = None  # jk.ik's own _solve_chunks, kept by the experiment
 
 
 def _targets(size: int, seed: int = 1) -> np.ndarray:
@@ -99,6 +100,10 @@ def _grouped_solve_chunks(
         x = jnp.swapaxes(x, 0, 1).reshape((groups, chunks * c) + x.shape[3:])[:, :per]
         return x.reshape((size,) + x.shape[2:])
 
+    if groups == 1:  # one device: jk.ik as it is
+        return _ik_solve_chunks(
+            opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size
+        )
     parts = (split(target), split(q0), split(keys))
     if chunks == 1:
         out = tuple(o[None] for o in solve(*(p[0] for p in parts)))
@@ -117,6 +122,8 @@ def child_throughput(size: int, runs: int, grouped: bool) -> dict:
     from jaxkin import _ik
 
     if grouped:
+        global _ik_solve_chunks
+        _ik_solve_chunks = _ik._solve_chunks
         _ik._solve_chunks = _grouped_solve_chunks
     arm = jk.planar(LINKS)
     targets = _targets(size)
@@ -227,7 +234,8 @@ def throughput_table(size: int, runs: int) -> None:
     ]
     if jax.default_backend() != "cpu":
         cases.append((f"present ({jax.default_backend()})", {}, False))
-        cases.append((f"present ({jax.default_backend()}), per-device queues", {}, True))
+        if jax.device_count() > 1:
+            cases.append((f"present ({jax.default_backend()}), per-device queues", {}, True))
     rows = []
     for label, env, grouped in cases:
         args = ["--child-throughput", str(size), "--runs", str(runs)]
@@ -307,12 +315,14 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5, help="timed calls per figure")
     parser.add_argument("--memory", type=float, default=1e7, help="targets of the memory runs")
     parser.add_argument("--no-memory", action="store_true", help="skip the memory table")
+    parser.add_argument("--no-throughput", action="store_true", help="skip the throughput table")
     args = parser.parse_args()
     quick = args.quick or os.environ.get("JAXKIN_QUICK") == "1"
     size = 8192 if quick else int(args.size)
     big = int(1e6 if quick else args.memory)
     print_environment()
-    throughput_table(size, 3 if quick else args.runs)
+    if not args.no_throughput:
+        throughput_table(size, 3 if quick else args.runs)
     if not args.no_memory:
         memory_table([(big // 10, big // 100), (big, big // 100), (big, big // 10)])
     print_environment()

@@ -340,14 +340,15 @@ def run(args) -> int:
             os.kill(os.getpid(), signal.SIGKILL)
     progress.close()
     elapsed = time.perf_counter() - t0
+    if not is_writer:  # process 0 assembles the file and reports
+        return 0
 
     parts = [_read_chunk(chunk_path(i), rows(i), chain.dof) for i in range(n_chunks)]
     if any(p is None for p in parts):
         raise JaxkinError(f"--out: a chunk in {folder!r} went missing while assembling")
     result = {name: np.concatenate([p[name] for p in parts]) for name in FIELDS}
-    if is_writer:
-        _write_npz(out, result)
-        shutil.rmtree(folder, ignore_errors=True)
+    _write_npz(out, result)
+    shutil.rmtree(folder, ignore_errors=True)
     _summary(
         result, kind, (size, n_chunks, chunk, devices), (resumed, written, solved), elapsed, out
     )

@@ -146,9 +146,10 @@ def test_two_devices_pad_and_match(runs):
     assert "on 2 cpu device(s)" in r.stdout and "chunk(s) of 40" in r.stdout
     with np.load(tmp / "two.npz") as two, np.load(tmp / "full.npz") as one:
         assert two["q"].shape == (N, 5)
-        # same seeds per chunk; per-target answers do not depend on the layout
+        # same seeds per chunk; per-target answers do not depend on the layout (q itself
+        # may drift along the null space of this redundant arm within the tolerance)
         np.testing.assert_array_equal(two["success"], one["success"])
-        np.testing.assert_allclose(two["q"], one["q"], atol=1e-4)
+        np.testing.assert_allclose(two["pos_error"], one["pos_error"], atol=1e-4)
 
 
 @pytest.fixture(scope="module")
