@@ -1,25 +1,31 @@
-"""Control laws of the simulated arm, evaluated once per control tick (zero-order hold).
+"""Control laws of the simulated arm.
 
-All three take the state measured at the start of the tick and return joint torques
-(N m, N for P joints) that are then clipped at the limits and held for the tick's
-physics substeps, as a servo's amplifier holds its last command.
+Each reads the measured joint state and returns joint torques (N m, N for P joints),
+clipped at the limits before they are applied.
 
 - ``"position"``: a PD servo, ``Kp (q_cmd - q) + Kd (qd_cmd - qd)``, like the position
-  mode of a smart actuator. Per joint, ``Kp = m w^2`` and ``Kd = 2 m w`` with ``m`` the
-  diagonal of the mass matrix (armature included) at the trajectory's first sample:
-  critically damped at the closed-loop bandwidth ``w`` for that joint's own inertia.
-  Nothing compensates gravity, so a vertical arm sags by about ``g(q) / Kp``.
-- ``"computed_torque"``: ``M(q) (qdd_cmd + w^2 e + 2 w ed) + c(q, qd) - f_passive``:
-  MuJoCo's mass matrix and bias forces (Coriolis, centrifugal, gravity) of the current
-  state and the joint damping cancel the arm's dynamics, so each joint's error
+  mode of a smart actuator, whose own loop runs much faster than the commands arrive:
+  it runs at every physics substep on the command of the current tick (held). Per
+  joint, ``Kp = m w^2`` and ``Kd = 2 m w``, with ``m`` the diagonal of the mass matrix
+  (armature included) at the trajectory's first sample: critically damped at ``w`` for
+  that joint's own inertia. Nothing compensates gravity, so a vertical arm sags by about
+  ``g(q) / Kp``. The log holds the mean torque of the tick's substeps. As an explicit
+  PD at the physics step ``h``, it stays stable while the coupling of the joints,
+  the largest eigenvalue of ``M^-1 diag(M)``, is below ``1 / (w h)`` (16 at the
+  defaults; about 6 for a 2-link arm of equal rods).
+- ``"computed_torque"``: ``M(q) (qdd_cmd + w^2 e + 2 w ed) + c(q, qd) - f_passive``,
+  evaluated once per tick and held (zero-order hold): MuJoCo's mass matrix, bias forces
+  (Coriolis, centrifugal, gravity) and passive forces (joint damping) of the state
+  measured at the tick cancel the arm's dynamics, so each joint's error
   ``e = q_cmd - q`` decays as a critically damped unit mass at ``w``.
-- ``"torque"``: the torques come from the caller (`replay`'s ``tau``), or, when none are
-  given, from inverse dynamics of the commanded motion (the same model terms at the
-  commanded state): open loop, with no feedback at all.
+- ``"torque"``: held per tick; the torques come from the caller (`replay`'s ``tau``),
+  or, when none are given, from inverse dynamics of the commanded motion (the same
+  model terms at the commanded state, ``M qdd_cmd + c - f_passive``): open loop.
 
 The bandwidth is ``w = 2 pi rate_hz * BANDWIDTH_FRACTION`` rad/s (5 Hz at a 100 Hz
-control rate: ``w T = 0.31``, well inside the stable range of a sampled PD loop, yet
-stiff enough that the arm is not limp).
+control rate: ``w T = 0.31``, well inside the stable range of a sampled loop, yet
+stiff enough that the arm is not limp: a 1 m, 1 kg/m two-link arm held horizontal
+sags by about 10 mrad under the servo).
 """
 
 from __future__ import annotations

@@ -40,10 +40,13 @@ def replay(
 ) -> Replay:
     """Replay a joint trajectory on the simulated arm (MuJoCo MJX), under jit.
 
-    The arm starts at the trajectory's first sample (``q[0]``, ``qd[0]``). At every
-    tick k (the trajectory's rate) the controller reads the measured state, computes
-    torques from the command of row k, clips them at the limits and holds them for
-    `substeps` physics steps. One `jax.lax.scan` runs the ticks; a batch runs under
+    The arm starts at rest at the trajectory's first sample ``q[0]`` (so a profile
+    whose velocity jumps at the start, like ``"linear"``, shows the jolt). At every
+    tick k (the trajectory's rate) the command of row k is held for `substeps` physics
+    steps: the position servo recomputes its torque at every step (a servo's fast
+    inner loop), the other controllers compute one torque from the state measured at
+    the tick and hold it; torques are clipped at the limits before they are applied.
+    One `jax.lax.scan` runs the ticks (the substeps inside); a batch runs under
     `jax.vmap`. The compiled kernel is cached by the model's structure, the controller,
     the substeps and the shapes, so a second call with new values does not recompile.
 
@@ -72,14 +75,15 @@ def replay(
 
     **Returns:** a `Replay` (time-major; a batch stacks every field on the same leading
     axes): row k holds the command of tick k and the state measured just before the
-    physics steps that command drives, and the clipped torque applied during them.
+    physics steps that command drives, and the clipped torque applied during them (for
+    the servo, their mean over the tick's substeps).
     ``ee`` and ``ee_cmd`` are the end-effector positions from `chain`'s kinematics
     (planar (…, T, 2), spatial (…, T, 3)). Fields come back in the trajectory's dtype.
     """
     _check_chain(chain)
     traj = _check_trajectory(chain, trajectory)
     t, q_cmd, qd_cmd, qdd_cmd, tick_s = traj
-    lead, steps, n = q_cmd.shape[:-2], q_cmd.shape[-2], chain.dof
+    n = chain.dof
     if controller not in ctl.CONTROLLERS:
         raise JaxkinError(
             f"controller: expected one of {list(ctl.CONTROLLERS)}, got {v.describe(controller)}"
@@ -93,62 +97,75 @@ def replay(
         raise JaxkinError(f"substeps: expected a positive int, got {v.describe(substeps)}")
     tau_in = _check_tau(tau, controller, q_cmd.shape)
 
-    model, qadr, dadr = arm_model(
-        chain, gravity=bool(gravity), torque_limit=limit, timestep=tick_s / int(substeps)
-    )
-    mjx = import_mjx()
-    mx = mjx.put_model(model)
-    d0 = mjx.make_data(mx)
-    dt = d0.qpos.dtype
-    batch = int(np.prod(lead, dtype=np.int64))
-
-    def flat(a):
-        return jnp.reshape(a.astype(dt), (batch, steps, n))
-
-    out_dtype = q_cmd.dtype
+    mx, d0, qadr, dadr = _simulator(chain, bool(gravity), tick_s / int(substeps))
+    dt = np.dtype(d0.qpos.dtype)
     servo = controller == "position"
     closed = controller == "computed_torque"
     use_model = closed or (controller == "torque" and tau_in is None)
-    flags = jnp.asarray([servo, use_model, closed])
-    q, qd, applied = _kernel(
+    return _kernel(
         mx,
         d0,
-        flat(q_cmd),
-        flat(qd_cmd),
-        flat(qdd_cmd),
-        jnp.zeros((batch, steps, n), dt) if tau_in is None else flat(tau_in),
-        jnp.asarray(limit, dt),
-        jnp.asarray(ctl.bandwidth(1.0 / tick_s), dt),
-        flags,
+        chain,
+        t,
+        q_cmd,
+        qd_cmd,
+        qdd_cmd,
+        np.zeros(q_cmd.shape, q_cmd.dtype) if tau_in is None else tau_in.astype(q_cmd.dtype),
+        limit.astype(dt),
+        np.asarray(ctl.bandwidth(1.0 / tick_s), dt),
+        np.array([servo, use_model, closed]),
         substeps=int(substeps),
         qadr=qadr,
         dadr=dadr,
     )
 
-    def unflat(a):
-        return jnp.reshape(a, lead + (steps, n)).astype(out_dtype)
 
-    q, qd, applied = unflat(q), unflat(qd), unflat(applied)
-    return Replay(
-        t=jnp.broadcast_to(t, lead + (steps,)).astype(out_dtype),
-        q_cmd=q_cmd,
-        q=q,
-        qd=qd,
-        tau=applied,
-        ee=_ee(chain, q),
-        ee_cmd=_ee(chain, q_cmd),
-        tau_limit=jnp.broadcast_to(jnp.asarray(limit, out_dtype), lead + (n,)),
+#: the latest simulators built, by chain values and options (a model takes ~10 ms to build)
+_SIMULATORS: dict = {}
+
+
+def _simulator(chain, gravity: bool, timestep: float):
+    """(mjx model, initial data, qpos and qvel indices) of the chain's arm, cached.
+
+    Its motors are unlimited: the kernel clips the torques itself, so that a change of
+    limits (which MJX keeps as static flags) does not recompile.
+    """
+    leaves = jax.tree_util.tree_leaves(chain)
+    key = (
+        jax.tree_util.tree_structure(chain),
+        tuple((np.asarray(x).dtype.str, np.asarray(x).tobytes()) for x in leaves),
+        gravity,
+        timestep,
+        jax.config.jax_enable_x64,
+        jax.default_backend(),
     )
+    hit = _SIMULATORS.get(key)
+    if hit is None:
+        model, qadr, dadr = arm_model(chain, gravity=gravity, timestep=timestep)
+        mjx = import_mjx()
+        mx = mjx.put_model(model)
+        hit = (mx, mjx.make_data(mx), qadr, dadr)
+        if len(_SIMULATORS) >= 16:
+            _SIMULATORS.pop(next(iter(_SIMULATORS)))
+        _SIMULATORS[key] = hit
+    return hit
 
 
 # All three controllers share one compiled kernel, chosen by traced flags (unbatched, so
 # `lax.cond` stays a branch under vmap): an MJX step takes many seconds to compile on a
 # CPU, and a session that compares controllers should pay for it once.
 @functools.partial(jax.jit, static_argnames=("substeps", "qadr", "dadr"))
-def _kernel(mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps, qadr, dadr):
-    """(q, qd, tau), each (B, T, n): the batch of replays (see `replay`)."""
+def _kernel(
+    mx, d0, chain, t, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps, qadr, dadr
+):
+    """The `Replay` of a batch (..., T, n) of commands (see `replay`)."""
     global _TRACES
     _TRACES += 1
+    lead, (steps, n) = q_cmd.shape[:-2], q_cmd.shape[-2:]
+    dt, out = d0.qpos.dtype, q_cmd.dtype
+
+    def flat(a):
+        return jnp.reshape(a, (-1, steps, n)).astype(dt)
 
     def one(q_cmd, qd_cmd, qdd_cmd, tau_in):
         return _replay_one(
@@ -156,7 +173,18 @@ def _kernel(mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, subs
             substeps=substeps, qadr=qadr, dadr=dadr,
         )  # fmt: skip
 
-    return jax.vmap(one)(q_cmd, qd_cmd, qdd_cmd, tau_in)
+    logs = jax.vmap(one)(flat(q_cmd), flat(qd_cmd), flat(qdd_cmd), flat(tau_in))
+    q, qd, tau = (jnp.reshape(x, lead + (steps, n)).astype(out) for x in logs)
+    return Replay(
+        t=jnp.broadcast_to(t, lead + (steps,)).astype(out),
+        q_cmd=q_cmd,
+        q=q,
+        qd=qd,
+        tau=tau,
+        ee=_ee(chain, q).astype(out),
+        ee_cmd=_ee(chain, q_cmd).astype(out),
+        tau_limit=jnp.broadcast_to(limit.astype(out), lead + (n,)),
+    )
 
 
 def _replay_one(
@@ -178,7 +206,8 @@ def _replay_one(
     def at(d, q, qd):
         return d.replace(qpos=d.qpos.at[qadr].set(q), qvel=d.qvel.at[dadr].set(qd))
 
-    start = at(d0, q_cmd[0], qd_cmd[0])
+    # the arm rests at the first sample before the motion starts, as a real one does
+    start = at(d0, q_cmd[0], jnp.zeros_like(qd_cmd[0]))
     mass0 = mjx.full_m(mx, mjx.fwd_position(mx, start))[block]
     kp, kd = ctl.pd_gains(jnp.diagonal(mass0), omega)
 
@@ -269,13 +298,15 @@ def _check_trajectory(chain, trajectory):
             raise JaxkinError(f"trajectory: expected finite values, {name} has NaN or inf")
     rows = times.reshape(-1, times.shape[-1])
     steps = np.diff(rows, axis=-1)
-    tick = float(steps.mean())
-    if not tick > 0 or np.max(np.abs(steps - tick)) > 1e-6 * tick:
+    tick = float((rows[0, -1] - rows[0, 0]) / (rows.shape[-1] - 1))
+    # float32 times carry rounding of a few ulps of the largest time
+    slack = 1e-6 * tick + 8 * float(np.finfo(np.dtype(t.dtype)).eps) * np.abs(rows).max()
+    if not tick > 0 or np.max(np.abs(steps - tick)) > slack:
         raise JaxkinError(
             f"trajectory: expected t evenly spaced and increasing, the same in every row of a "
             f"batch; got steps from {steps.min()} to {steps.max()} s"
         )
-    return jnp.asarray(rows[0], q.dtype), fields["q"], fields["qd"], fields["qdd"], tick
+    return rows[0].astype(q.dtype), fields["q"], fields["qd"], fields["qdd"], tick
 
 
 def _check_limit(torque_limit, n):
