@@ -4,7 +4,8 @@ The main test process has one CPU device, so the two-device checks run in one
 subprocess with ``--xla_force_host_platform_device_count=2``: it computes every
 function once on sharded inputs under `jax.jit` and once on one device, and reports
 the differences and the output layouts as JSON. The reference for the IK answers is
-the closed-form forward kinematics of a planar 3R arm, in NumPy.
+the closed-form forward kinematics of a planar 3R arm, in NumPy. Replay runs only
+its sharded call until that works (its one-device reference costs an MJX compile).
 """
 
 import json
@@ -68,6 +69,18 @@ reach = np.stack([l1 * np.cos(c[:, 0]) + l2 * np.cos(c[:, 1]) + l3 * np.cos(c[:,
                   l1 * np.sin(c[:, 0]) + l2 * np.sin(c[:, 1]) + l3 * np.sin(c[:, 2])], -1)
 out["ik_closed_form_error"] = float(np.max(np.linalg.norm(reach - tgt, axis=-1)))
 out["ik_success"] = bool(np.all(np.asarray(single.success)))
+# replay: two 2-link trajectories, one per device; the one-device reference (an MJX
+# compile) only once the sharded call runs
+arm2 = jk.planar([1.0, 0.8], link_masses=[1.0, 0.5])
+legs = [np.array([[0.0, 0.0], [0.5, -0.3]]), np.array([[0.2, 0.1], [-0.4, 0.6]])]
+trs = [jk.traj.through_waypoints(w, segment_duration=0.05, rate_hz=100.0) for w in legs]
+trs = jax.tree.map(lambda *a: jnp.stack(a), *trs)
+try:
+    rep = jk.sim.replay(arm2, jk.shard_batch(trs))
+except Exception as exc:  # noqa: BLE001
+    out["replay_error"] = f"{type(exc).__name__}: {exc}"[:300]
+else:
+    report("replay", rep, jk.sim.replay(arm2, trs))
 try:
     jk.shard_batch(tgt[:5])
     out["odd_error"] = None
@@ -111,10 +124,21 @@ def test_ik_sharded_chunked_equals_one_call(two_devices):
 @pytest.mark.xfail(
     strict=True,
     reason="jk.ik's work queue gathers its targets by index, so XLA replicates a sharded "
-    "batch; needs independent queues per device in _ik._solve_batch (see docs/scaling.md)",
+    "batch; needs one queue per device in _ik._solve_chunks (see docs/scaling.md)",
 )
 def test_ik_outputs_stay_sharded(two_devices):
     assert two_devices["ik_chunked"]["split"], two_devices["ik_chunked"]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="jk.sim.replay commits the MJX model to device 0 (mjx.put_model), which jax "
+    "will not mix with trajectories on two devices; see docs/scaling.md",
+)
+def test_replay_sharded_equals_one_device(two_devices):
+    r = two_devices.get("replay")
+    assert r is not None, two_devices.get("replay_error")
+    assert r["maxdiff"] <= 1e-9 and r["split"], r
 
 
 def test_ik_answers_reach_targets(two_devices):
