@@ -127,16 +127,24 @@ def test_linear_workspace_batch_vmap_jit(arm, line):
         np.testing.assert_allclose(vj[i], eager[i], atol=1e-9)
 
 
-def test_linear_workspace_float32():
+def test_linear_workspace_se2_float32():
+    """An SE(2) goal in float32: the tip on the line, its angle turning the short way."""
     arm32 = jk.planar(np.ones(3, np.float32))
-    Q = jk.traj.linear_workspace(
-        arm32, Q_COURSE.astype(np.float32), np.array([1.0, 2.0], np.float32), STEPS
+    goal = np.array([1.0, 2.0, PI / 2], np.float32)
+    Q, res = jk.traj.linear_workspace(
+        arm32, Q_COURSE.astype(np.float32), goal, STEPS, full_output=True
     )
-    assert Q.dtype == jnp.float32
+    assert Q.dtype == jnp.float32 and res.pos_error.dtype == jnp.float32
+    assert np.asarray(res.success).all()
     p, p0 = tip_rrr(Q), tip_rrr(Q_COURSE)
-    d = np.array([1.0, 2.0]) - p0
+    d = goal[:2] - p0
     rel = p - p0
     assert (np.abs(d[0] * rel[:, 1] - d[1] * rel[:, 0]) / np.linalg.norm(d)).max() < 1e-4
+    np.testing.assert_allclose(rel @ d / (d @ d), np.linspace(0, 1, STEPS), atol=1e-4)
+    # from 5 pi / 4 to pi / 2 the short way is -3 pi / 4 (not +5 pi / 4)
+    theta = np.cumsum(np.asarray(Q, np.float64), -1)[:, -1]
+    want = 5 * PI / 4 - 0.75 * PI * np.linspace(0, 1, STEPS)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (theta - want))), 0.0, atol=1e-4)
 
 
 SIX = """<mujoco><worldbody><body name="b0">

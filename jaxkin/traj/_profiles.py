@@ -6,8 +6,6 @@ broadcast over `t` and `duration`, and trace under `jit`, `vmap` and `grad`.
 
 from __future__ import annotations
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -50,47 +48,61 @@ def check_positive(x, name: str, what: str) -> float:
     return value
 
 
-@partial(jax.jit, static_argnames=("kind", "blend"))
 def scaling(kind: str, t, duration, blend: float = 0.25):
-    """`time_scaling` without the checks: (s, sdot, sddot), all broadcast."""
+    """`time_scaling` without the checks: (s, sdot, sddot), all broadcast.
+
+    One compiled function serves every profile (the kind is an array index), so a
+    program that compares profiles compiles once per shape.
+    """
+    return _scaling(jnp.int32(PROFILES.index(kind)), t, duration, blend)
+
+
+@jax.jit
+def _scaling(index, t, duration, blend):
     dt = jnp.result_type(t, duration)
     t = jnp.asarray(t, dt)
     T = jnp.asarray(duration, dt)
     tau = jnp.clip(t / T, 0.0, 1.0)
     inside = (t >= 0) & (t <= T)
     zero = jnp.zeros_like(tau)
-    if kind == "linear":
-        s, ds, dds = tau, jnp.where(inside, 1.0 / T, 0.0), zero
-    elif kind == "cubic":
-        s = tau * tau * (3.0 - 2.0 * tau)
-        ds = 6.0 * tau * (1.0 - tau) / T
-        dds = jnp.where(inside, (6.0 - 12.0 * tau) / T**2, 0.0)
-    elif kind in ("quintic", "min_jerk"):
-        # the minimum-jerk rest-to-rest motion (Flash and Hogan 1985) is this quintic
-        s = tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
-        ds = 30.0 * tau**2 * (1.0 - tau) ** 2 / T
-        dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / T**2
-    elif kind == "trapezoid":
-        # accelerate for b T, cruise at v, decelerate for b T: v (1 - b) T = 1
-        b = blend
-        vel = 1.0 / ((1.0 - b) * T)
-        acc = vel / (b * T)
-        ta = b * T
-        tc = jnp.clip(t, 0.0, T)
-        rise = 0.5 * acc * tc**2
-        cruise = 0.5 * acc * ta**2 + vel * (tc - ta)
-        fall = 1.0 - 0.5 * acc * (T - tc) ** 2
-        up, down = tc < ta, tc > T - ta
-        s = jnp.where(up, rise, jnp.where(down, fall, cruise))
-        ds = jnp.where(up, acc * tc, jnp.where(down, acc * (T - tc), vel))
-        dds = jnp.where(up, acc, jnp.where(down, -acc, zero))
-        dds = jnp.where(inside, dds, 0.0)
-    elif kind == "step":
-        s, ds, dds = jnp.where(t > 0, 1.0, 0.0).astype(dt), zero, zero
-    else:  # pragma: no cover - checked by the callers
-        raise AssertionError(kind)
+    linear = (tau, jnp.where(inside, 1.0 / T, 0.0), zero)
+    cubic = (
+        tau * tau * (3.0 - 2.0 * tau),
+        6.0 * tau * (1.0 - tau) / T,
+        jnp.where(inside, (6.0 - 12.0 * tau) / T**2, 0.0),
+    )
+    # the minimum-jerk rest-to-rest motion (Flash and Hogan 1985) is this quintic
+    quintic = (
+        tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau)),
+        30.0 * tau**2 * (1.0 - tau) ** 2 / T,
+        60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / T**2,
+    )
+    # accelerate for b T, cruise at v, decelerate for b T: v (1 - b) T = 1
+    b = jnp.asarray(blend, dt)
+    vel = 1.0 / ((1.0 - b) * T)
+    acc = vel / (b * T)
+    ta = b * T
+    tc = jnp.clip(t, 0.0, T)
+    up, down = tc < ta, tc > T - ta
+    trapezoid = (
+        jnp.where(
+            up,
+            0.5 * acc * tc**2,
+            jnp.where(down, 1.0 - 0.5 * acc * (T - tc) ** 2, 0.5 * acc * ta**2 + vel * (tc - ta)),
+        ),
+        jnp.where(up, acc * tc, jnp.where(down, acc * (T - tc), vel)),
+        jnp.where(inside, jnp.where(up, acc, jnp.where(down, -acc, zero)), 0.0),
+    )
+    step = (jnp.where(t > 0, 1.0, 0.0).astype(dt), zero, zero)
+    table = {"linear": linear, "trapezoid": trapezoid, "cubic": cubic, "quintic": quintic,
+             "min_jerk": quintic, "step": step}  # fmt: skip
+    out = []
+    for i in range(3):
+        opts = [jnp.broadcast_to(jnp.asarray(table[k][i], dt), tau.shape) for k in PROFILES]
+        out.append(jnp.select([index == j for j in range(len(PROFILES))], opts))
+    s, ds, dds = out
     s = jnp.where(t >= T, 1.0, jnp.where(t <= 0, 0.0, s)).astype(dt)
-    return s, jnp.asarray(ds, dt), jnp.asarray(dds, dt)
+    return s, ds, dds
 
 
 def time_scaling(kind, t, duration, *, blend=0.25):

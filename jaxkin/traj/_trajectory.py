@@ -18,7 +18,8 @@ class Trajectory:
         t: (T,) seconds, sample times, starting at 0, spaced 1 / rate_hz.
         q: (T, n) joint positions (radians or meters) at `t`.
         qd: (T, n) joint velocities (per second), the exact derivative of the
-            time-scaled path at `t` (not a finite difference of `q`).
+            time-scaled path at `t` (not a finite difference of `q`); for a workspace
+            path (`through_workspace_points`), J^+ times the tip's path velocity.
         qdd: (T, n) joint accelerations (per second squared), likewise.
     """
 

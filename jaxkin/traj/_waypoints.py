@@ -42,12 +42,15 @@ def _layout(segment_duration, rate_hz, segments: int):
 
 
 def _scaled(profile, blend, m, rate, local, dt):
-    """s, sdot, sddot (T,) of every sample, each segment lasting m / rate seconds."""
-    return pr.scaling(profile, jnp.asarray(local, dt), m / rate, blend)
+    """s, sdot, sddot (T,) of every sample, each segment lasting m / rate seconds.
+
+    `profile` is an index into `PROFILES` (an array: one compile serves them all).
+    """
+    return pr._scaling(profile, jnp.asarray(local, dt), m / rate, blend)
 
 
-@partial(jax.jit, static_argnames=("profile", "blend", "m", "rate"))
-def _joint_motion(anchors, seg, local, t, *, profile, blend, m, rate):
+@partial(jax.jit, static_argnames=("m", "rate"))
+def _joint_motion(anchors, seg, local, t, profile, blend, *, m, rate):
     """One motion: anchors (S+1, n). Returns t, q, qd, qdd."""
     dt = anchors.dtype
     s, sd, sdd = _scaled(profile, blend, m, rate, local, dt)
@@ -57,7 +60,9 @@ def _joint_motion(anchors, seg, local, t, *, profile, blend, m, rate):
 
 
 def _check_profile_args(profile, blend):
-    return pr.check_profile(profile, "profile"), pr.check_blend(blend)
+    """(profile index, blend) as arrays, so that profiles share one compiled function."""
+    index = pr.PROFILES.index(pr.check_profile(profile, "profile"))
+    return jnp.int32(index), jnp.asarray(pr.check_blend(blend))
 
 
 def through_waypoints(
@@ -122,14 +127,14 @@ def through_waypoints(
     else:
         anchors = w
     flat = anchors.reshape((-1,) + anchors.shape[-2:])
-    motion = partial(_joint_motion, profile=profile, blend=blend, m=m, rate=rate)
-    out = jax.vmap(motion, (0, None, None, None))(flat, seg, local, t)
+    motion = partial(_joint_motion, m=m, rate=rate)
+    out = jax.vmap(motion, (0, None, None, None, None, None))(flat, seg, local, t, profile, blend)
     tt, q, qd, qdd = (x.reshape(batch + x.shape[1:]) for x in out)
     return Trajectory(t=tt, q=q, qd=qd, qdd=qdd)
 
 
-@partial(jax.jit, static_argnames=("kind", "profile", "blend", "m", "rate", "opts"))
-def _workspace_motion(chain, q_start, points, key, seg, local, t, *, kind, profile, blend, m,
+@partial(jax.jit, static_argnames=("kind", "m", "rate", "opts"))
+def _workspace_motion(chain, q_start, points, key, seg, local, t, profile, blend, *, kind, m,
                       rate, opts):  # fmt: skip
     """Flat batch: q_start (B, n), points (B, W, ...). Returns (t, q, qd, qdd, IKResult)."""
     dt = points.dtype
@@ -217,8 +222,8 @@ def through_workspace_points(
     flat_p = jnp.broadcast_to(pts, batch + one).reshape((size,) + one).astype(dt)
     m, seg, local, t = _layout(segment_duration, rate_hz, one[0])
     tt, q, qd, qdd, res, targets = _workspace_motion(
-        chain, flat_q, flat_p, key, seg, local, t, kind=kind, profile=profile, blend=blend,
-        m=m, rate=float(rate_hz), opts=opts,
+        chain, flat_q, flat_p, key, seg, local, t, profile, blend, kind=kind, m=m,
+        rate=float(rate_hz), opts=opts,
     )  # fmt: skip
     if not full_output:
         raise_unreached(
