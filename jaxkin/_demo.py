@@ -3,9 +3,9 @@
 Each section is one function ``section(ctx) -> Section``: it computes its numbers,
 compares them with an independent reference, and returns both the formatted table
 and the raw numbers (``Section.values``), so the command line, the summary file and
-the tests read the same figures. Later sections (IK, trajectories, simulation, plots)
-are added to `SECTIONS`; ``ctx.quick`` lets the long ones shrink, ``ctx.out`` is
-where they may write files.
+the tests read the same figures. The kinematics sections are here; the motions
+(trajectories, the simulated arm, their pictures) are in `jaxkin._demo_motion`.
+``ctx.quick`` lets the long ones shrink, ``ctx.out`` is where they write files.
 """
 
 from __future__ import annotations
@@ -334,6 +334,9 @@ def format_markdown(sections: list[Section], header: str) -> str:
         lines.append("|" + "---|" * len(s.headers))
         lines += [_md_row(row) for row in s.rows]
         lines += ["", f"**Check:** {s.check}: **{'ok' if s.ok else 'FAILED'}**", ""]
+        for path in s.values.get("files", ()):
+            name = os.path.basename(path)
+            lines += [f"![{name}]({name})", ""]
     passed = sum(s.ok for s in sections)
     lines.append(f"{passed} of {len(sections)} checks passed.")
     return "\n".join(lines) + "\n"
@@ -363,8 +366,10 @@ def run(
         f"{', quick' if quick else ''}"
     )
     print(header + "\n", file=file, flush=True)
+    from . import _demo_motion
+
     sections = []
-    for k, fn in enumerate(SECTIONS, 1):
+    for k, fn in enumerate(SECTIONS + _demo_motion.SECTIONS, 1):
         s = fn(ctx)
         sections.append(s)
         print(format_text(k, s), file=file, flush=True)

@@ -49,7 +49,7 @@ def procs(tmp_path_factory):
     done = {}
     for name, proc in started.items():
         try:
-            stdout, stderr = proc.communicate(timeout=300)
+            stdout, stderr = proc.communicate(timeout=900)
         except subprocess.TimeoutExpired:
             proc.kill()
             stdout, stderr = proc.communicate()
@@ -230,3 +230,61 @@ def test_inverse_kinematics_reaches_the_goal(tables):
         assert np.linalg.norm(tip - goal) < limit, name
     for b in ("closed form, branch 0", "closed form, branch 1"):
         np.testing.assert_allclose(methods[b], [3 * np.pi / 4, 0.0], atol=1e-3)
+
+
+def _tip(q):
+    theta = np.cumsum(q, -1)
+    return np.stack([np.cos(theta).sum(-1), np.sin(theta).sum(-1)], -1)
+
+
+def test_workspace_line_is_straight(tables):
+    # the course's check: from [pi/4, pi/2, pi/2] to the point [1, 2], unit RRR
+    _, rows = _table(tables, "straight line in the workspace")
+    start = _tip(np.array([np.pi / 4, np.pi / 2, np.pi / 2]))
+    goal = np.array([1.0, 2.0])
+    d = (goal - start) / np.linalg.norm(goal - start)
+    fractions = []
+    for row in rows:
+        tip = _tip(_vec(row[1]))  # fk of the reported joints, here in NumPy
+        np.testing.assert_allclose(_vec(row[2]), tip, atol=1e-4)
+        rel = tip - start
+        assert abs(rel[0] * d[1] - rel[1] * d[0]) < 1e-3  # on the line
+        fractions.append(rel @ d / np.linalg.norm(goal - start))
+    assert np.all(np.diff(fractions) > 0)
+    np.testing.assert_allclose([fractions[0], fractions[-1]], [0.0, 1.0], atol=1e-3)
+
+
+def test_joint_line_steps(tables):
+    _, rows = _table(tables, "straight line in joint space")
+    q_a = np.array([np.pi / 4, np.pi / 2, np.pi / 2])
+    q_b = np.array([0.0, np.pi / 2, 0.0])
+    np.testing.assert_allclose([float(r[3]) for r in rows], (q_b - q_a) / 99, atol=1e-6)
+
+
+def test_profile_peaks_and_torque(tables, demo):
+    _, rows = _table(tables, "Time scaling")
+    peaks = {row[0]: (float(row[1]), float(row[3])) for row in rows}
+    # closed forms: cubic 3t^2 - 2t^3, quintic 10t^3 - 15t^4 + 6t^5 on [0, 1]
+    np.testing.assert_allclose(peaks["cubic"], [1.5, 6.0], rtol=1e-3)
+    np.testing.assert_allclose(peaks["quintic"], [1.875, 10 / np.sqrt(3)], rtol=1e-3)
+    text = (demo[1] / "summary.md").read_text(encoding="utf-8")
+    m = re.search(r"peak torque of ([\d.]+) N m with it, against ([\d.]+) N m", text)
+    assert m and float(m.group(1)) > 1.5 * float(m.group(2))
+
+
+def test_teach_and_repeat_and_drawing(tables, demo):
+    _, rows = _table(tables, "Teach and repeat")
+    assert {row[0] for row in rows} == {"position", "computed_torque"}
+    for row in rows:
+        # quick: 3 waypoints from rest, 2 s each at 100 Hz, and the final sample
+        assert int(row[1]) == 3 * 200 + 1
+    ct = next(row for row in rows if row[0] == "computed_torque")
+    assert float(ct[3]) < 1e-2
+    _, rows = _table(tables, "Drawing through")
+    assert len(rows) == 3
+    for row in rows:
+        assert float(row[2]) < 1e-3 and float(row[3]) < 1e-2
+    out = demo[1]
+    for name in ("joint_line.png", "workspace_line.png", "workspace_line.gif",
+                 "teach_and_repeat.png", "drawing.png", "drawing.gif"):  # fmt: skip
+        assert (out / name).stat().st_size > 1000, name
