@@ -16,7 +16,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/jaxkin demo
+	$(BIN)/jaxkin demo --out demo-out
 
 lint: $(STAMP)
 	$(BIN)/ruff check jaxkin tests bench examples
