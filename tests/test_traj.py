@@ -428,6 +428,17 @@ def _one_joint(profile, blend=0.25):
     )
 
 
+def _trapezoid_np(t, T=2.0, b=0.25):
+    """Closed-form s and ds/dt of the trapezoid profile (NumPy)."""
+    v = 1.0 / ((1.0 - b) * T)
+    a = v / (b * T)
+    ta = b * T
+    s = np.where(t < ta, 0.5 * a * t**2, np.where(t > T - ta, 1 - 0.5 * a * (T - t) ** 2,
+                                                   0.5 * a * ta**2 + v * (t - ta)))  # fmt: skip
+    sd = np.where(t < ta, a * t, np.where(t > T - ta, a * (T - t), v))
+    return s, sd
+
+
 def test_check_limits_trapezoid_closed_form():
     # 1 rad in T = 2 s, blend 1/4: v = 1 / (0.75 * 2) = 2/3 rad/s, a = v / 0.5 = 4/3 rad/s^2
     tr = _one_joint("trapezoid")
@@ -436,14 +447,18 @@ def test_check_limits_trapezoid_closed_form():
     assert "within limits" in ok.summary()
     np.testing.assert_allclose(ok.velocity, [2 / 3], rtol=1e-12)
     np.testing.assert_allclose(ok.acceleration, [4 / 3], rtol=1e-9)
-    bad = jk.traj.check_limits(tr, velocity=0.5)
-    assert not bool(bad.ok)
-    # a t > 0.5 from t = 0.375 s to 2 - 0.375 s
-    t = np.asarray(tr.t)
-    np.testing.assert_array_equal(bad.velocity_mask[:, 0], (t > 0.375 + 1e-9) & (t < 1.625 - 1e-9))
-    assert float(bad.first_time) == pytest.approx(0.38)
-    assert "joint 0 velocity" in bad.summary()
     assert np.isnan(float(ok.first_time))
+    bad = jk.traj.check_limits(tr, velocity=0.55)
+    assert not bool(bad.ok)
+    # over the limit where the velocity, or the mean velocity since the sample before, is
+    t = np.asarray(tr.t)
+    s, sd = _trapezoid_np(t)
+    mean = np.r_[0.0, np.diff(s) / 0.01]
+    want = (sd > 0.55) | (mean > 0.55)
+    np.testing.assert_array_equal(bad.velocity_mask[:, 0], want)
+    assert want.sum() == 118  # from t = 0.42 s (a t > 0.55) to 1.59 s (mean velocity)
+    assert float(bad.first_time) == pytest.approx(0.42)
+    assert "joint 0 velocity" in bad.summary()
 
 
 def test_check_limits_jerk_and_jumps():
@@ -458,6 +473,10 @@ def test_check_limits_jerk_and_jumps():
     assert not bool(rep.ok) and float(rep.first_time) == 0.0
     assert bool(rep.acceleration_mask[0, 0]) and bool(rep.acceleration_mask[-1, 0])
     assert bool(jk.traj.check_limits(lin, acceleration=10.0, at_rest=False).ok)
+    # no trajectory at all: the jump to the goal is 1 rad in one sample period
+    step = jk.traj.check_limits(_one_joint("step"), velocity=10.0)
+    np.testing.assert_allclose(step.velocity, [100.0], rtol=1e-9)
+    assert not bool(step.ok) and float(step.first_time) == pytest.approx(0.01)
 
 
 def test_check_limits_batch_and_per_joint():

@@ -94,11 +94,11 @@ def _limit(x, name: str, n: int, dt):
 
 
 def _rates(x, t, at_rest: bool):
-    """|x| at each sample, and |jump| / dt of the step into it (and, at rest, out of it).
+    """|jump| / dt of the step into each sample (and, at rest, out of the last one).
 
     A jump between two samples (a velocity step of the "linear" profile) is a finite
     rate of jump / dt at that rate, not a zero: the step into sample i, and with
-    `at_rest` the step from rest into sample 0 and from the last sample to rest.
+    `at_rest` the step from zero into sample 0 and from the last sample to zero.
     """
     dt = jnp.diff(t)
     h = jnp.concatenate([dt[:1], dt])[:, None]
@@ -110,8 +110,9 @@ def _rates(x, t, at_rest: bool):
 
 
 def _check_one(tr: Trajectory, vlim, alim, jlim, at_rest: bool):
-    vel = jnp.abs(tr.qd)
-    # acceleration: the sampled qdd, or what a velocity jump between samples demands
+    # each quantity: the sampled value, or what a jump of the one below it between two
+    # samples demands (a "step" motion has qd = 0 but jumps in q)
+    vel = jnp.maximum(jnp.abs(tr.qd), _rates(tr.q, tr.t, False))
     acc = jnp.maximum(jnp.abs(tr.qdd), _rates(tr.qd, tr.t, at_rest))
     jerk = _rates(tr.qdd, tr.t, at_rest)
     vm, am, jm = vel > vlim, acc > alim, jerk > jlim
@@ -142,13 +143,14 @@ def _check_batch(flat, vlim, alim, jlim, *, at_rest):
 def check_limits(trajectory, *, velocity=None, acceleration=None, jerk=None, at_rest=True):
     """Where a trajectory exceeds joint velocity, acceleration or jerk limits.
 
-    Velocities are `qd`. Accelerations are the larger of `qdd` and the jump of `qd`
-    between consecutive samples divided by their spacing, so a velocity step (the
-    ``"linear"`` profile at a waypoint) counts as the acceleration it demands at this
-    rate. Jerk is the jump of `qdd` between samples over their spacing (a finite
-    difference; an acceleration step shows up as jump / dt). With `at_rest` the arm is at
-    rest before the first sample and after the last, so starting or stopping with a
-    nonzero velocity (or acceleration) counts too.
+    Velocities are the larger of |`qd`| and the change of `q` from the sample before over
+    their spacing (so a ``"step"`` motion, qd = 0, still counts its jumps).
+    Accelerations are likewise the larger of |`qdd`| and the jump of `qd` over the
+    spacing, so a velocity step (the ``"linear"`` profile at a waypoint) counts as the
+    acceleration it demands at this rate. Jerk is the jump of `qdd` between samples over
+    their spacing (a finite difference; an acceleration step shows up as jump / dt). With
+    `at_rest` the arm is at rest before the first sample and after the last, so starting
+    or stopping with a nonzero velocity (or acceleration) counts too.
 
     **Arguments:**
 
