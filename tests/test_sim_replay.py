@@ -92,14 +92,26 @@ def test_model_dynamics_match_closed_form(arm):
         g2 = g * (M2 * L2 / 2 + ME * L2) * c12
         g1 = g * (M1 * L1 / 2 + (M2 + MJ2 + ME) * L1) * c1 + g2
         np.testing.assert_allclose(data.qfrc_bias, [g1, g2], rtol=1e-12, atol=1e-12)
-        tip = np.asarray(jk.end_effector(arm, np.asarray(q)))[:2]
+        s1, s12 = np.sin(q[0]), np.sin(q[0] + q[1])
+        tip = [L1 * c1 + L2 * c12, L1 * s1 + L2 * s12]
         np.testing.assert_allclose(data.site_xpos[0, :2], tip, atol=1e-12)
 
 
+def rpr_tip(lengths, offsets, base, q):
+    """Closed-form tip of a planar R-P-R chain (the P joint slides before its link)."""
+    th0 = base[2] + offsets[0] + q[0]
+    p = np.array(base[:2]) + lengths[0] * np.array([np.cos(th0), np.sin(th0)])
+    th1 = th0 + offsets[1]
+    p = p + (q[1] + lengths[1]) * np.array([np.cos(th1), np.sin(th1)])
+    th2 = th1 + offsets[2] + q[2]
+    return p + lengths[2] * np.array([np.cos(th2), np.sin(th2)])
+
+
 def test_model_prismatic_offsets_base_and_options():
-    """An RPR chain with offsets and a base: the model's tip follows jk.end_effector;
+    """An RPR chain with offsets and a base: the model's tip follows the closed form;
     gravity off means zero bias at rest; limits become the motors' control ranges."""
-    chain = jk.planar([0.5, 0.3, 0.2], "RPR", offsets=[0.2, -0.4, 0.3], base=[0.1, -0.2, 0.5])
+    lengths, offsets, base = [0.5, 0.3, 0.2], [0.2, -0.4, 0.3], [0.1, -0.2, 0.5]
+    chain = jk.planar(lengths, "RPR", offsets=offsets, base=base)
     model, data = c_model(chain, gravity=False, torque_limit=np.array([2.0, 30.0, np.inf]))
     assert model.jnt_type.tolist() == [
         mujoco.mjtJoint.mjJNT_HINGE,
@@ -114,7 +126,7 @@ def test_model_prismatic_offsets_base_and_options():
         data.qpos[:] = q
         mujoco.mj_forward(model, data)
         np.testing.assert_allclose(
-            data.site_xpos[0, :2], np.asarray(jk.end_effector(chain, q))[:2], atol=1e-12
+            data.site_xpos[0, :2], rpr_tip(lengths, offsets, base, q), atol=1e-12
         )
         np.testing.assert_allclose(data.qfrc_bias, 0.0, atol=1e-12)
 
@@ -129,13 +141,17 @@ def test_model_of_a_loaded_chain_has_motors_on_its_joints():
     ]
     assert names == list(chain.joint_names)
     assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
-    data = mujoco.MjData(model)
+    # the file's own bodies and joints, untouched: the same tip and masses as the file's model
+    own = mujoco.MjModel.from_xml_path("tests/models/arm5.xml")
+    np.testing.assert_array_equal(model.body_mass, own.body_mass)
+    data, own_data = mujoco.MjData(model), mujoco.MjData(own)
     q = np.array([0.3, -0.4, 0.1, 0.5, -0.2])
     data.qpos[list(qadr)] = q
+    own_data.qpos[:] = q
     mujoco.mj_forward(model, data)
-    np.testing.assert_allclose(
-        data.site_xpos[0], np.asarray(jk.end_effector(chain, q))[:3, 3], atol=1e-12
-    )
+    mujoco.mj_forward(own, own_data)
+    np.testing.assert_allclose(data.site_xpos, own_data.site_xpos, atol=1e-12)
+    np.testing.assert_allclose(data.qfrc_bias, own_data.qfrc_bias, atol=1e-12)
 
 
 # -- MJX against C MuJoCo --------------------------------------------------------------------
