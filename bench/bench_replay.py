@@ -58,10 +58,11 @@ def trajectories(batch: int, seed: int = 0):
     )
 
 
-def bare_loop(mjx, mx, d0, kp, kd):
-    """One trajectory's `lax.scan` of `mjx.step` with a PD law: (T*substeps, n) q."""
+def bare_loop(mjx, kp, kd):
+    """f(mx, d0, q_cmd, qd_cmd) -> (B, T*substeps, n) q: a batch of `lax.scan`s of
+    `mjx.step` with a PD law; the model is an argument, as it is to replay's kernel."""
 
-    def run(q_cmd, qd_cmd):
+    def run(mx, d0, q_cmd, qd_cmd):
         d = d0.replace(qpos=q_cmd[0])
         cmds = (jnp.repeat(q_cmd, SUBSTEPS, axis=0), jnp.repeat(qd_cmd, SUBSTEPS, axis=0))
 
@@ -72,7 +73,7 @@ def bare_loop(mjx, mx, d0, kp, kd):
 
         return jax.lax.scan(step, d, cmds)[1]
 
-    return jax.vmap(run)
+    return jax.vmap(run, in_axes=(None, None, 0, 0))
 
 
 def main() -> None:
@@ -102,9 +103,9 @@ def main() -> None:
         start = time.perf_counter()
         jax.block_until_ready(replay())
         first = time.perf_counter() - start
-        bare, bare_compile = compile_jit(bare_loop(mjx, mx, d0, kp, kd), q_cmd, qd_cmd)
+        bare, bare_compile = compile_jit(bare_loop(mjx, kp, kd), mx, d0, q_cmd, qd_cmd)
         times = time_interleaved(
-            {"replay": replay, "bare": lambda b=bare, q=q_cmd, qd=qd_cmd: b(q, qd)},
+            {"replay": replay, "bare": lambda b=bare, q=q_cmd, qd=qd_cmd: b(mx, d0, q, qd)},
             runs=args.runs,
             budget_s=60.0,
         )
