@@ -292,6 +292,8 @@ def run(args) -> int:
     devices = jax.device_count()
     is_writer = jax.process_index() == 0
     chunk = -(-args.chunk_size // devices) * devices  # every device gets equal rows
+    # the rows of a chunk file, which the device count can change: part of the manifest
+    manifest["rows_per_chunk"] = chunk
     size = len(targets)
     n_chunks = -(-size // chunk)
     folder = out + ".partial"
