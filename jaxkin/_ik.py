@@ -101,16 +101,22 @@ def residual(chain, kind: str, target, q):
     return jnp.concatenate([pos_err, rot_err], -1), jac
 
 
-def _split_errors(chain, kind, e):
-    """(pos_error, rot_error) norms of a residual (with a zero gradient at zero error)."""
+def _split_errors(chain, kind, e, safe=False):
+    """(pos_error, rot_error) norms of a residual; `safe`: with a zero gradient at zero
+    error (the solver's loop, never differentiated, uses the plain norm)."""
     npos = 2 if chain.planar else 3
-    pos = _norm(e[..., :npos])
+    norm = _safe_norm if safe else _norm
+    pos = norm(e[..., :npos])
     if kind == "position":
         return pos, jnp.zeros_like(pos)
-    return pos, _norm(e[..., npos:])
+    return pos, norm(e[..., npos:])
 
 
 def _norm(x):
+    return jnp.sqrt(jnp.sum(x * x, -1))
+
+
+def _safe_norm(x):
     h = jnp.sum(x * x, -1)
     zero = h == 0  # NaN stays NaN (a non-finite target must not pass as solved)
     return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, h)))
@@ -425,7 +431,7 @@ def _solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, ste
     pos, rot = _split_errors(chain, opts.kind, e)
     converged = (pos <= tol_pos) & (rot <= tol_rot)
     q, e = implicit_solution(ERRORS[opts.kind], opts.limits, chain, target, q, e, converged)
-    pos, rot = _split_errors(chain, opts.kind, e)
+    pos, rot = _split_errors(chain, opts.kind, e, safe=True)
     return q, pos, rot, its
 
 

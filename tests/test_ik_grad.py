@@ -93,21 +93,11 @@ def basis(point):
 # -- square planar arms: finite differences of the solver --------------------------------------
 
 
-@pytest.mark.parametrize(
-    "case",
-    [
-        # 2R, position target
-        dict(lengths=[1.0, 0.7], q_star=[0.4, 1.2], kind="position"),
-        # 3R, pose target
-        dict(lengths=[1.0, 0.8, 0.5], q_star=[0.3, -0.9, 1.1], kind="pose"),
-    ],
-    ids=["2R-position", "3R-pose"],
-)
-def test_square_planar_matches_finite_differences(case):
-    lengths = jnp.asarray(case["lengths"])
-    q_star = np.asarray(case["q_star"])
-    pose = np.append(np_tip(case["lengths"], q_star), np.sum(q_star))
-    target = jnp.asarray(pose[:2] if case["kind"] == "position" else pose)
+def test_3r_pose_matches_finite_differences():
+    # forward mode; the 2R arm's reverse mode is checked the same way further down
+    lengths = jnp.asarray([1.0, 0.8, 0.5])
+    q_star = np.array([0.3, -0.9, 1.1])
+    target = jnp.asarray(np.append(np_tip(np.asarray(lengths), q_star), np.sum(q_star)))
     q0 = jnp.asarray(q_star + 0.05)
 
     def solve(theta):
@@ -119,10 +109,6 @@ def test_square_planar_matches_finite_differences(case):
     np.testing.assert_allclose(dq, fd, rtol=0, atol=FD_ATOL)
     # the reference is not trivial: every parameter moves the solution
     assert np.all(np.linalg.norm(fd, axis=-1) > 0.05)
-    # and for the target it is the inverse of the closed-form Jacobian
-    if case["kind"] == "position":
-        jac, _ = np_tip_jacobians(case["lengths"], q_star)
-        np.testing.assert_allclose(dq[len(case["lengths"]) :].T, np.linalg.inv(jac), atol=1e-8)
 
 
 # -- a spatial chain: a directional derivative ----------------------------------------------
@@ -192,11 +178,12 @@ def test_redundant_matches_min_norm_formula():
     target = np.array([1.2, 0.9])
 
     def solve(lengths, target):
-        return jk.ik(jk.planar(lengths), target, jnp.array([0.2, 0.4, 0.3]), tol=TOL).q
+        q = jk.ik(jk.planar(lengths), target, jnp.array([0.2, 0.4, 0.3]), tol=TOL).q
+        return q, q
 
-    q = np.asarray(solve(jnp.asarray(lengths), jnp.asarray(target)))
+    (d_lengths, d_target), q = jax.jit(jax.jacfwd(solve, (0, 1), has_aux=True))(lengths, target)
+    q = np.asarray(q)
     np.testing.assert_allclose(np_tip(lengths, q), target, atol=1e-11)
-    d_lengths, d_target = jax.jit(jax.jacfwd(solve, (0, 1)))(lengths, target)
     jac, f_len = np_tip_jacobians(lengths, q)
     pinv = np.linalg.pinv(jac)
     # documented: dq = -A^+ B with A = de/dq = -J and B = de/dtheta; e = target - tip
@@ -242,6 +229,22 @@ def cases_2r():
 @pytest.fixture(scope="module")
 def loop_2r(cases_2r):
     return [JACREV_2R(*c) for c in cases_2r]
+
+
+def test_2r_reverse_mode_matches_finite_differences(cases_2r, loop_2r):
+    lengths, limits, target = cases_2r[0]
+    d_len, _, d_target = (np.asarray(x)[:2] for x in loop_2r[0])
+    fd = []
+    for which in (0, 2):  # lengths, target
+        for i in range(2):
+            step = np.eye(2)[i] * H
+            args = [lengths, limits, target]
+            plus, minus = list(args), list(args)
+            plus[which], minus[which] = args[which] + step, args[which] - step
+            fd.append((np.asarray(solve_2r(*plus)) - np.asarray(solve_2r(*minus)))[:2] / (2 * H))
+    fd = np.stack(fd, -1)  # (2, 4): d q / d (l1, l2, t1, t2)
+    np.testing.assert_allclose(np.concatenate([d_len, d_target], -1), fd, rtol=0, atol=FD_ATOL)
+    assert np.all(np.linalg.norm(fd, axis=0) > 0.05)  # every parameter moves q*
 
 
 def test_reverse_mode_matches_closed_form(cases_2r, loop_2r):
