@@ -20,7 +20,6 @@ import jaxkin as jk
 PI = np.pi
 Q_COURSE = np.array([PI / 4, PI / 2, PI / 2])
 STEPS = 100
-SMOOTH = ("cubic", "quintic", "min_jerk", "trapezoid")
 ALL = ("linear", "trapezoid", "cubic", "quintic", "min_jerk")
 
 
@@ -435,8 +434,7 @@ def _trapezoid_np(t, T=2.0, b=0.25):
     ta = b * T
     s = np.where(t < ta, 0.5 * a * t**2, np.where(t > T - ta, 1 - 0.5 * a * (T - t) ** 2,
                                                    0.5 * a * ta**2 + v * (t - ta)))  # fmt: skip
-    sd = np.where(t < ta, a * t, np.where(t > T - ta, a * (T - t), v))
-    return s, sd
+    return s, np.where(t < ta, a * t, np.where(t > T - ta, a * (T - t), v))
 
 
 def test_check_limits_trapezoid_closed_form():
@@ -450,13 +448,11 @@ def test_check_limits_trapezoid_closed_form():
     assert np.isnan(float(ok.first_time))
     bad = jk.traj.check_limits(tr, velocity=0.55)
     assert not bool(bad.ok)
-    # over the limit where the velocity, or the mean velocity since the sample before, is
+    # over the limit where a t > 0.55 (t > 0.4125 s) and a (2 - t) > 0.55 (t < 1.5875 s)
     t = np.asarray(tr.t)
-    s, sd = _trapezoid_np(t)
-    mean = np.r_[0.0, np.diff(s) / 0.01]
-    want = (sd > 0.55) | (mean > 0.55)
-    np.testing.assert_array_equal(bad.velocity_mask[:, 0], want)
-    assert want.sum() == 118  # from t = 0.42 s (a t > 0.55) to 1.59 s (mean velocity)
+    _, sd = _trapezoid_np(t)
+    np.testing.assert_array_equal(bad.velocity_mask[:, 0], sd > 0.55)
+    assert (sd > 0.55).sum() == 117  # samples 0.42 s ... 1.58 s
     assert float(bad.first_time) == pytest.approx(0.42)
     assert "joint 0 velocity" in bad.summary()
 
@@ -464,8 +460,14 @@ def test_check_limits_trapezoid_closed_form():
 def test_check_limits_jerk_and_jumps():
     """Only the quintic keeps the jerk bounded; the linear profile's velocity steps are
     accelerations of v / dt at 100 Hz (v = 0.5 rad/s: 50 rad/s^2)."""
-    jerk_ok = {p: bool(jk.traj.check_limits(_one_joint(p), jerk=100.0).ok) for p in SMOOTH}
-    assert jerk_ok == {"cubic": False, "quintic": True, "min_jerk": True, "trapezoid": False}
+    jerk = {p: jk.traj.check_limits(_one_joint(p), jerk=100.0) for p in ALL}
+    ok = {p: bool(r.ok) for p, r in jerk.items()}
+    assert ok == {"linear": False, "cubic": False, "quintic": True, "min_jerk": True,
+                  "trapezoid": False}  # fmt: skip
+    # the quintic's peak jerk is 60 / T^3 per rad at the ends (T = 2 s: 7.5 rad/s^3)
+    np.testing.assert_allclose(jerk["quintic"].jerk, [7.5], rtol=2e-2)
+    # the cubic starts with s'' = 6 / T^2 = 1.5 rad/s^2 from rest: a step of 1.5 in 0.01 s
+    np.testing.assert_allclose(jerk["cubic"].jerk, [150.0], rtol=1e-9)
     lin = _one_joint("linear")
     np.testing.assert_allclose(lin.qdd, 0.0)
     rep = jk.traj.check_limits(lin, acceleration=10.0)

@@ -93,28 +93,44 @@ def _limit(x, name: str, n: int, dt):
     return jnp.broadcast_to(arr.astype(dt), (n,))
 
 
-def _rates(x, t, at_rest: bool):
-    """|jump| / dt of the step into each sample (and, at rest, out of the last one).
+def _pad(x, at_rest: bool, rest):
+    """x (T, n) with the rest state before and after it (if `at_rest`), and the sample
+    each backward difference of the padded sequence belongs to (the step out of the
+    last sample counts at the last sample)."""
+    if not at_rest:
+        return x, jnp.arange(1, x.shape[0])
+    x = jnp.concatenate([rest(x[:1]), x, rest(x[-1:])], 0)
+    return x, jnp.minimum(jnp.arange(x.shape[0] - 1), x.shape[0] - 3)
 
-    A jump between two samples (a velocity step of the "linear" profile) is a finite
-    rate of jump / dt at that rate, not a zero: the step into sample i, and with
-    `at_rest` the step from zero into sample 0 and from the last sample to zero.
-    """
-    dt = jnp.diff(t)
-    h = jnp.concatenate([dt[:1], dt])[:, None]
-    prev = jnp.concatenate([jnp.zeros_like(x[:1]) if at_rest else x[:1], x[:-1]], 0)
-    into = jnp.abs(x - prev) / h
-    if at_rest:
-        into = into.at[-1].max(jnp.abs(x[-1]) / h[-1])
-    return into
+
+def _per_sample(values, index, size):
+    """Scatter-max of `values` (K, n) onto samples `index` (K,): (size, n), 0 elsewhere."""
+    out = jnp.zeros((size,) + values.shape[1:], values.dtype)
+    return out.at[index].max(values)
+
+
+def _jumps(x, xd, h, at_rest: bool, rest_x):
+    """|x jump not explained by its derivative| per sample: the trapezoid-rule residual
+    dx - h (xd_prev + xd) / 2 of the step into each sample. It is O(h^3) on a smooth
+    motion and the size of the jump where x steps; shape (T, n)."""
+    px, index = _pad(x, at_rest, rest_x)
+    pd, _ = _pad(xd, at_rest, jnp.zeros_like)
+    res = jnp.diff(px, axis=0) - 0.5 * h * (pd[1:] + pd[:-1])
+    return _per_sample(jnp.abs(res), index, x.shape[0])
 
 
 def _check_one(tr: Trajectory, vlim, alim, jlim, at_rest: bool):
-    # each quantity: the sampled value, or what a jump of the one below it between two
-    # samples demands (a "step" motion has qd = 0 but jumps in q)
-    vel = jnp.maximum(jnp.abs(tr.qd), _rates(tr.q, tr.t, False))
-    acc = jnp.maximum(jnp.abs(tr.qdd), _rates(tr.qd, tr.t, at_rest))
-    jerk = _rates(tr.qdd, tr.t, at_rest)
+    h = tr.t[1] - tr.t[0]
+    # jumps that the sampled derivatives do not explain: a step in q (a "step" motion,
+    # qd = 0) demands a velocity jump / h, and an acceleration jump / h^2; a step in qd
+    # (the "linear" profile at a waypoint) an acceleration jump / h and unbounded jerk
+    q_jump = _jumps(tr.q, tr.qd, h, at_rest, lambda x: x)
+    qd_jump = _jumps(tr.qd, tr.qdd, h, at_rest, jnp.zeros_like)
+    pqdd, index = _pad(tr.qdd, at_rest, jnp.zeros_like)
+    qdd_step = _per_sample(jnp.abs(jnp.diff(pqdd, axis=0)), index, tr.q.shape[0])
+    vel = jnp.maximum(jnp.abs(tr.qd), q_jump / h)
+    acc = jnp.maximum(jnp.abs(tr.qdd), jnp.maximum(qd_jump / h, q_jump / h**2))
+    jerk = jnp.maximum(qdd_step / h, qd_jump / h**2)
     vm, am, jm = vel > vlim, acc > alim, jerk > jlim
     mask = vm | am | jm
     anywhere = jnp.any(mask, -1)
@@ -143,14 +159,16 @@ def _check_batch(flat, vlim, alim, jlim, *, at_rest):
 def check_limits(trajectory, *, velocity=None, acceleration=None, jerk=None, at_rest=True):
     """Where a trajectory exceeds joint velocity, acceleration or jerk limits.
 
-    Velocities are the larger of |`qd`| and the change of `q` from the sample before over
-    their spacing (so a ``"step"`` motion, qd = 0, still counts its jumps).
-    Accelerations are likewise the larger of |`qdd`| and the jump of `qd` over the
-    spacing, so a velocity step (the ``"linear"`` profile at a waypoint) counts as the
-    acceleration it demands at this rate. Jerk is the jump of `qdd` between samples over
-    their spacing (a finite difference; an acceleration step shows up as jump / dt). With
-    `at_rest` the arm is at rest before the first sample and after the last, so starting
-    or stopping with a nonzero velocity (or acceleration) counts too.
+    Velocities and accelerations are the sampled |`qd`| and |`qdd`|, jerk the change of
+    `qdd` from one sample to the next over the spacing h (a finite difference). On top of
+    these, jumps that the sampled derivatives do not explain count as what they demand at
+    this rate: a step of `q` between two samples (the trapezoid-rule residual
+    dq - h (qd_prev + qd) / 2, O(h^3) on a smooth motion) is a velocity step / h and an
+    acceleration step / h^2 (a ``"step"`` motion has qd = 0 but jumps); a step of `qd` (the
+    ``"linear"`` profile at a waypoint) is an acceleration step / h and a jerk step / h^2.
+    With `at_rest` the arm rests (qd = qdd = 0) before the first sample and after the
+    last, so starting or stopping in motion counts too (at the first or last sample).
+    The samples are taken to be evenly spaced (`t[1] - t[0]`).
 
     **Arguments:**
 
