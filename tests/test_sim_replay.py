@@ -141,6 +141,7 @@ def test_model_of_a_loaded_chain_has_motors_on_its_joints():
     ]
     assert names == list(chain.joint_names)
     assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    assert not model.geom_contype.any() and not model.geom_conaffinity.any()
     # the file's own bodies and joints, untouched: the same tip and masses as the file's model
     own = mujoco.MjModel.from_xml_path("tests/models/arm5.xml")
     np.testing.assert_array_equal(model.body_mass, own.body_mass)

@@ -187,14 +187,20 @@ def loaded_model(chain, *, gravity=True, torque_limit=None):
     - `torque_limit`: (n,) N m (N for slides), each motor's control range; inf: none.
 
     **Returns:** a `mujoco.MjModel`. The file's actuators are replaced by one motor
-    (gear 1) per chain joint, in the chain's order; contacts are off; other joints of
-    the file (a gripper, say) stay passive.
+    (gear 1) per chain joint, in the chain's order; contacts are off (no geom collides);
+    other joints of the file (a gripper, say) stay passive.
     """
     import mujoco
 
     spec = _loaded_spec(chain)
     for act in list(spec.actuators):
         spec.delete(act)
+    # no contacts: MJX refuses some geom pairs (cylinder-box, say) even when they never touch
+    for pair in list(spec.pairs):
+        spec.delete(pair)
+    for geom in spec.geoms:
+        geom.contype = 0
+        geom.conaffinity = 0
     limit = np.full(chain.dof, np.inf) if torque_limit is None else np.asarray(torque_limit)
     for i, name in enumerate(chain.joint_names):
         act = spec.add_actuator()

@@ -143,7 +143,10 @@ def _simulator(chain, gravity: bool, timestep: float):
     if hit is None:
         model, qadr, dadr = arm_model(chain, gravity=gravity, timestep=timestep)
         mjx = import_mjx()
-        mx = mjx.put_model(model)
+        try:
+            mx = mjx.put_model(model)
+        except NotImplementedError as exc:
+            raise JaxkinError(f"chain: MJX cannot simulate this chain's model: {exc}") from None
         hit = (mx, mjx.make_data(mx), qadr, dadr)
         if len(_SIMULATORS) >= 16:
             _SIMULATORS.pop(next(iter(_SIMULATORS)))
