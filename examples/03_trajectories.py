@@ -76,12 +76,15 @@ except jk.JaxkinError as exc:
 # must give (F = m a); a jump in acceleration is an unbounded jerk.
 T = 2.0
 t = np.linspace(0.0, T, 201 if quick else 2001, dtype=np.float32)
-h = float(t[1] - t[0])
-print("profile     peak sdot  peak sddot  peak jerk (fd)")
+# check_limits also counts what the jumps demand when the motion starts and stops at rest
+# at this sample rate: the linear profile's velocity steps are accelerations v / dt
+print(f"profile     peak sdot  peak sddot  from rest at {1 / float(t[1] - t[0]):.0f} Hz: "
+      "peak acc  peak jerk")  # fmt: skip
 for kind in ("linear", "trapezoid", "cubic", "quintic", "min_jerk"):
-    s, sd, sdd = (np.asarray(x) for x in jk.traj.time_scaling(kind, t, T))
-    jerk = np.abs(np.diff(np.r_[0.0, sdd, 0.0])).max() / h
-    print(f"{kind:<10} {sd.max():10.4f} {np.abs(sdd).max():11.4f} {jerk:14.1f}")
+    s, sd, sdd = jk.traj.time_scaling(kind, t, T)
+    rep = jk.traj.check_limits(jk.traj.Trajectory(t, s[:, None], sd[:, None], sdd[:, None]))
+    print(f"{kind:<10} {float(sd.max()):10.4f} {float(abs(sdd).max()):11.4f} "
+          f"{float(rep.acceleration[0]):28.2f} {float(rep.jerk[0]):10.1f}")  # fmt: skip
 print(f"trapezoid closed form (blend 1/4): peak sdot {1 / (0.75 * T):.4f}, "
       f"peak sddot {1 / (0.25 * 0.75 * T**2):.4f}")  # fmt: skip
 
