@@ -75,8 +75,9 @@ def through_waypoints(
     waypoint 0 and there are S = W segments; without it the motion starts at waypoint 0
     and S = W - 1. Each segment has M = round(segment_duration * rate_hz) sample
     intervals and lasts M / rate_hz seconds; the trajectory has T = S M + 1 samples at
-    t = i / rate_hz, the final sample at the last waypoint included. Waypoint k (after
-    `start`, if given) is sample k M exactly (k + 1 with a start), with q equal to it.
+    t = i / rate_hz, the final sample at the last waypoint included (2 s at 100 Hz from
+    a start through 3 waypoints: 601 samples over 6 s). Waypoint k is sample k M exactly
+    without a start and sample (k + 1) M with one, with q equal to it bit for bit.
 
     `qd` and `qdd` are the exact derivatives of the time-scaled segments. At a waypoint
     shared by two segments they are those of the segment that starts there (for
