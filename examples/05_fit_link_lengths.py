@@ -25,7 +25,7 @@ import numpy as np
 
 import jaxkin as jk
 
-np.set_printoptions(precision=4, suppress=True)
+np.set_printoptions(precision=6, suppress=True)
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--out", type=Path, default=None, help="folder for the loss plot (PNG)")
 args = parser.parse_args()
@@ -39,7 +39,7 @@ q_rest = jnp.array([0.3, 0.6, 0.6])
 rng = np.random.default_rng(0)
 q_task = np.asarray(q_rest) + rng.normal(0.0, 0.3, (12, 3))
 targets = jk.end_effector(jk.planar([0.9, 0.6, 0.4]), jnp.asarray(q_task, jnp.float32))
-print("targets (x, y, heading):", targets.shape)
+print("targets (x, y, heading):", np.asarray(targets).tolist())
 
 
 def loss_fn(u):
@@ -71,7 +71,7 @@ print("initial link lengths:", np.array([0.6, 0.6, 0.6]))
 print("final link lengths:", np.asarray(jnp.exp(u)))
 print(f"targets reached: {int(np.sum(res.success))} of {len(targets)}")
 print(f"max position error: {float(np.max(res.pos_error)):.2e} m")
-print("mean joint motion from rest (rad):", float(np.mean(np.abs(res.q - q_rest))))
+print("solutions q (rad):", np.asarray(res.q).tolist())
 
 if args.out is not None:
     import matplotlib
