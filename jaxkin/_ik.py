@@ -589,6 +589,8 @@ def ik(
     first-order change of the residual, ``de = B + A dq*`` (zero where the linearized
     condition is solvable). A non-finite target gets zero derivatives. Derivatives with
     respect to `q0`, `tol` and `step` are zero; `success` and `iterations` have none.
+    First derivatives only: a second derivative (`jax.hessian`) would miss how q* moves
+    inside the rule, and is not supported.
     """
     _check_chain(chain)
     if method not in METHODS:
