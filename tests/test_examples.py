@@ -140,7 +140,97 @@ def _check_readme(out: str):
     assert lines[-1].startswith("q:")  # the JaxkinError names the argument
 
 
-CHECKS = {"01_fk_jacobians.py": _check_01, "README.md": _check_readme}
+def _check_02(out: str):
+    q_end = np.array([np.pi / 2, -np.pi / 3, np.pi / 4])
+    p, _ = _planar_tip(np.ones(3), q_end)
+    np.testing.assert_allclose(_array(out, "tip at the start (m):"), [3.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(_array(out, "tip at the end (m):"), p[-1], atol=2e-4)
+    qd = q_end / 2.0  # at q = 0 the tip moves straight up at qd . (3, 2, 1)
+    np.testing.assert_allclose(
+        _array(out, "tip speed at the start (m/s):"), [0.0, qd @ [3.0, 2.0, 1.0]], atol=2e-4
+    )
+    assert _scalar(out, "largest |J qdot - d/dt path| inside the path (m/s):") < 5e-3
+    for name in ("trajectory.png", "velocities.png", "motion.gif"):
+        wrote = [ln for ln in out.splitlines() if ln.startswith("wrote ") and ln.endswith(name)]
+        assert len(wrote) == 1 and Path(wrote[0][len("wrote ") :]).stat().st_size > 1000
+
+
+def _check_03(out: str):
+    # joint line: linear in every joint, exact ends
+    assert _scalar(out, "max |second difference| =") < 1e-5
+    np.testing.assert_allclose(
+        _array(out, "joint line first and last (rad):"),
+        [np.pi / 4, np.pi / 2, np.pi / 2],
+        atol=1e-4,
+    )
+    # workspace line to [1, 2] on the unit RRR arm: on the straight line, no jumps
+    assert "all reached: True" in out
+    assert _scalar(out, "max distance of the tip from the line =") < 3e-4  # float32 IK tol 1e-4
+    assert _scalar(out, "largest joint step =") < 0.1
+    # unreachable goal [3, 2]: every step with |target| > 3 (the reach) is flagged
+    m = re.search(r"unreachable goal \[3, 2\]: (\d+) of (\d+) steps not reached", out)
+    bad, steps = int(m.group(1)), int(m.group(2))
+    p0 = np.array([-np.sqrt(0.5), np.sqrt(0.5)])  # tip at [pi/4, pi/2, pi/2]
+    r = np.linalg.norm(p0 + np.linspace(0, 1, steps)[:, None] * (np.array([3.0, 2.0]) - p0), axis=1)
+    assert (r > 3.0 + 1e-4).sum() <= bad <= (r > 2.95).sum()
+    assert "raised: goal" in out
+    # time scaling, T = 2 s: closed-form peaks of s' and s''
+    rate = float(re.search(r"from rest at (\d+) Hz", out).group(1))
+    names = ("linear", "trapezoid", "cubic", "quintic", "min_jerk")
+    rows = {
+        ln.split()[0]: [float(x) for x in ln.split()[1:]]
+        for ln in out.splitlines()
+        if ln.split() and ln.split()[0] in names and len(ln.split()) == 5
+    }
+    T = 2.0
+    peaks = {
+        "linear": (1 / T, 0.0),
+        "trapezoid": (1 / (0.75 * T), 1 / (0.25 * 0.75 * T**2)),
+        "cubic": (1.5 / T, 6 / T**2),
+        "quintic": (1.875 / T, 10 / np.sqrt(3) / T**2),
+        "min_jerk": (1.875 / T, 10 / np.sqrt(3) / T**2),
+    }
+    for kind, (v, a) in peaks.items():
+        np.testing.assert_allclose(rows[kind][:2], [v, a], atol=2e-3)
+        # the acceleration demanded from rest: the peak, or the linear start's v / dt
+        np.testing.assert_allclose(rows[kind][2], a if kind != "linear" else v * rate, rtol=1e-2)
+    # bounded jerk (60 / T^3) vs the cubic's step of 6 / T^2 in one sample period
+    np.testing.assert_allclose(rows["quintic"][3], 60 / T**3, rtol=2e-2)
+    np.testing.assert_allclose(rows["cubic"][3], 6 / T**2 * rate, rtol=1e-3)
+    # waypoints: 3 segments x 200 samples + 1, 6 s, each waypoint hit exactly
+    for profile in ("linear", "trapezoid", "quintic"):
+        line = next(ln for ln in out.splitlines() if ln.startswith(profile + " ") and " s " in ln)
+        parts = line.split()
+        assert parts[1] == "601" and float(parts[2]) == 6.0 and float(parts[4]) < 1e-6
+    # workspace points: the tip reaches both points
+    np.testing.assert_allclose(
+        _array(out, "tip at the points:").reshape(2, 2), [[1.0, 2.0], [2.0, 0.5]], atol=5e-4
+    )
+    assert _scalar(out, "max distance from the second segment =") < 3e-4
+
+
+def _check_05(out: str):
+    targets = _array(out, "targets (x, y, heading):").reshape(-1, 3)
+    lengths = _array(out, "final link lengths:")
+    q = _array(out, "solutions q (rad):").reshape(-1, 3)
+    m = re.search(r"loss: start (" + FLOAT + r") end (" + FLOAT + ")", out)
+    start, end = float(m.group(1)), float(m.group(2))
+    assert end < 0.5 * start
+    theta = np.cumsum(q, -1)  # NumPy fk with the fitted lengths
+    tip = np.stack([np.sum(lengths * np.cos(theta), -1), np.sum(lengths * np.sin(theta), -1)], -1)
+    np.testing.assert_allclose(tip, targets[:, :2], atol=5e-4)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (theta[:, -1] - targets[:, 2]))), 0, atol=5e-4)
+    motion = np.mean(np.sum((q - [0.3, 0.6, 0.6]) ** 2, -1))  # every target reached
+    assert abs(motion - end) < 1e-4 + 1e-3 * end
+
+
+CHECKS = {
+    "01_fk_jacobians.py": _check_01,
+    "02_plots.py": _check_02,
+    "03_trajectories.py": _check_03,
+    "05_fit_link_lengths.py": _check_05,
+    "README.md": _check_readme,
+}
 
 
 @pytest.mark.parametrize("name", [p.name for p in EXAMPLES] + ["README.md"])
