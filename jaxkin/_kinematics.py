@@ -8,6 +8,8 @@ planar and spatial chains share one code path.
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -39,16 +41,39 @@ def fk(chain, q):
     """
     _check_chain(chain)
     q = v.joint_config(chain, q)
-    return chain._frames(q)
+    return _frames(chain, q)
 
 
 def end_effector(chain, q):
     """Pose of the end effector: planar (..., 3) [x, y, theta]; spatial (..., 4, 4)."""
     _check_chain(chain)
     q = v.joint_config(chain, q)
+    return _end_effector(chain, q)
+
+
+# The kernels run jitted, also when called eagerly: one compile per chain structure, shape
+# and dtype, then cached. Op by op, every eager call re-traced and re-compiled the spatial
+# kernel's `lax.scan` (its body is a fresh closure each time) and dispatched dozens of ops.
+# Under an outer `jit` these inline.
+@jax.jit
+def _frames(chain, q):
+    return chain._frames(q)
+
+
+@jax.jit
+def _end_effector(chain, q):
     if hasattr(chain, "_end_effector"):
         return chain._end_effector(q)
     return chain._frames(q)[..., -1, :]
+
+
+@partial(jax.jit, static_argnames=("method", "eps"))
+def _jacobians(chain, q, method, eps):
+    if method == "analytic":
+        return chain._jacobians(q)
+    if method == "autodiff":
+        return _jacobians_autodiff(chain, q)
+    return _jacobians_fd(chain, q, eps)
 
 
 def _default_eps(dtype) -> float:
@@ -100,14 +125,22 @@ def _jacobians_fd(chain, q, eps):
     # computed in float64): a float32 step would add float32 rounding to every column.
     q = q.astype(mid.dtype)
     eps = _default_eps(q.dtype) if eps is None else eps
-    step = eps * jnp.eye(n, dtype=q.dtype)
-    plus = chain._frames(q[..., None, :] + step)  # (..., n, n+1, ...)
-    minus = chain._frames(q[..., None, :] - step)
+    # At large |q| (float32: |q| > 1e4) q +- eps rounds to q, or to a step far from eps:
+    # the step grows to a few units in the last place of q, and the difference is
+    # divided by the step actually taken (so a rounded step costs no accuracy).
+    h = jnp.maximum(eps, 4.0 * jnp.finfo(q.dtype).eps * jnp.abs(q))[..., None, :]
+    eye = jnp.eye(n, dtype=q.dtype)
+    q_plus = q[..., None, :] + h * eye  # (..., n, n): row j steps joint j
+    q_minus = q[..., None, :] - h * eye
+    taken = jnp.sum((q_plus - q_minus) * eye, -1)  # (..., n), 2h up to rounding
+    plus = chain._frames(q_plus)  # (..., n, n+1, ...)
+    minus = chain._frames(q_minus)
     diff = plus - minus
     if chain.planar:
         diff = diff.at[..., 2].set(_wrap(diff[..., 2]))
     mid = mid[..., None, :, :] if chain.planar else mid[..., None, :, :, :]
-    cols = _twist_rows(chain, mid, diff / (2.0 * eps))  # (..., n, n+1, task)
+    per_col = taken[..., None, None] if chain.planar else taken[..., None, None, None]
+    cols = _twist_rows(chain, mid, diff / per_col)  # (..., n, n+1, task)
     return jnp.moveaxis(cols, -3, -1)
 
 
@@ -132,6 +165,8 @@ def jacobians(chain, q, *, method="analytic", eps=None):
     - `method`: ``"analytic"`` (geometric, closed form), ``"autodiff"`` (JAX forward
       mode) or ``"fd"`` (central differences ``(f(q+e) - f(q-e)) / 2e``).
     - `eps`: the finite-difference step; default ``machine_eps ** (1/3)`` of q's dtype.
+      Where ``|q|`` is so large that ``q +- eps`` would round (float32: ``|q| > 1e4``),
+      the step is ``4 |q| machine_eps``; the difference is divided by the step taken.
 
     **Returns:** planar: (..., n+1, 3, n) with rows (vx, vy, omega); spatial:
     (..., n+1, 6, n) with rows (v, omega) in the base frame, v being the velocity of the
@@ -141,13 +176,9 @@ def jacobians(chain, q, *, method="analytic", eps=None):
     _check_chain(chain)
     q = v.joint_config(chain, q)
     eps = _check_eps(eps)
-    if method == "analytic":
-        return chain._jacobians(q)
-    if method == "autodiff":
-        return _jacobians_autodiff(chain, q)
-    if method == "fd":
-        return _jacobians_fd(chain, q, eps)
-    raise JaxkinError(f"method: expected one of {METHODS}, got {method!r}")
+    if method not in METHODS:
+        raise JaxkinError(f"method: expected one of {METHODS}, got {method!r}")
+    return _jacobians(chain, q, method, eps)
 
 
 def jacobian(chain, q, *, frame=-1, method="analytic", eps=None):

@@ -35,7 +35,9 @@ def describe(x) -> str:
 def as_float(x, name: str):
     """`x` as a JAX float array; lists, NumPy arrays and ints are accepted.
 
-    Floating inputs keep their (canonical) dtype; ints become the default float
+    Floating inputs keep their (canonical) dtype, except half precision (float16,
+    bfloat16), which becomes float32: its 3 significant digits cannot resolve a pose,
+    and IK tolerances would be met by rounding alone. Ints become the default float
     dtype. Bool, complex, object and string inputs raise `JaxkinError`.
     """
     if isinstance(x, jax.Array):
@@ -56,7 +58,9 @@ def as_float(x, name: str):
                 f"{name}: expected a numeric array, got {describe(x)} ({exc})"
             ) from None
     kind = np.dtype(arr.dtype).kind
-    if kind == "f":
+    if jnp.issubdtype(arr.dtype, jnp.floating):  # bfloat16 has kind "V"
+        if np.dtype(arr.dtype).itemsize < 4:
+            return jnp.asarray(arr, dtype=jnp.float32)
         return jnp.asarray(arr)
     if kind in "iu":
         return jnp.asarray(arr, dtype=float_dtype())
@@ -75,10 +79,21 @@ def check_finite(x, name: str, *, nonnegative: bool = False):
     if is_tracer(x):
         return
     arr = np.asarray(x)
-    if not np.all(np.isfinite(arr)):
-        raise JaxkinError(f"{name}: expected finite values, got {arr.tolist()}")
-    if nonnegative and np.any(arr < 0):
-        raise JaxkinError(f"{name}: expected values >= 0, got {arr.tolist()}")
+    bad = ~np.isfinite(arr)
+    if np.any(bad):
+        raise JaxkinError(f"{name}: expected finite values, got {_offending(arr, bad)}")
+    bad = arr < 0
+    if nonnegative and np.any(bad):
+        raise JaxkinError(f"{name}: expected values >= 0, got {_offending(arr, bad)}")
+
+
+def _offending(arr, bad) -> str:
+    """The values, or for a large array the count and the first offending entry (a
+    message must not print a million numbers)."""
+    if arr.size <= 8:
+        return str(arr.tolist())
+    first = tuple(int(i) for i in np.argwhere(bad)[0])
+    return f"{int(bad.sum())} bad of {arr.size} values, the first {arr[first]} at index {first}"
 
 
 def joint_config(chain, q, name: str = "q"):
