@@ -108,7 +108,8 @@ def _split_errors(chain, kind, e, safe=False):
     norm = _safe_norm if safe else _norm
     pos = norm(e[..., :npos])
     if kind == "position":
-        return pos, jnp.zeros_like(pos)
+        # derived from pos, so that a sharded batch keeps its layout (a constant would not)
+        return pos, jnp.where(jnp.isfinite(pos), pos * 0, 0.0)
     return pos, norm(e[..., npos:])
 
 
@@ -440,6 +441,13 @@ def _solve_chunks(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, st
         _solve, opts, chain, tol_pos=tol_pos, tol_rot=tol_rot, max_iters=max_iters, step=step
     )
     size = q0.shape[0]
+    # One work queue per device (when the batch divides): the queue takes its next target
+    # by index, so one queue over a batch laid across devices (jk.shard_batch) would make
+    # XLA gather the batch to every device. vmapped blocks are partitioned by XLA along
+    # the blocks, so each device solves its own rows; the answers do not change.
+    groups = jax.device_count()
+    if groups > 1 and size % groups == 0:
+        return _solve_blocks(jax.vmap(solve), groups, target, q0, keys, chunk_size)
     if chunk_size is None or chunk_size >= size:
         return solve(target, q0, keys)
     # chunks of bounded memory, one after the other; pad the last chunk by repeating
@@ -453,6 +461,33 @@ def _solve_chunks(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, st
 
     out = jax.lax.map(lambda a: solve(*a), (split(target), split(q0), split(keys)))
     return tuple(x.reshape((chunks * chunk_size,) + x.shape[2:])[:size] for x in out)
+
+
+def _solve_blocks(solve, groups, target, q0, keys, chunk_size):
+    """`solve` (vmapped) over `groups` consecutive blocks of the batch, each in chunks of
+    ceil(chunk_size / groups) rows; a block's last chunk repeats its final element."""
+    size = q0.shape[0]
+    per = size // groups
+    c = per if chunk_size is None else min(per, -(-chunk_size // groups))
+    chunks = -(-per // c)
+    pad = chunks * c - per
+
+    def split(x):  # (size, ...) -> (chunks, groups, c, ...)
+        x = x.reshape((groups, per) + x.shape[1:])
+        if pad:
+            x = jnp.concatenate([x, jnp.repeat(x[:, -1:], pad, 1)], 1)
+        return jnp.swapaxes(x.reshape((groups, chunks, c) + x.shape[2:]), 0, 1)
+
+    def join(x):  # (chunks, groups, c, ...) -> (size, ...), padding dropped
+        x = jnp.swapaxes(x, 0, 1).reshape((groups, chunks * c) + x.shape[3:])[:, :per]
+        return x.reshape((size,) + x.shape[2:])
+
+    parts = (split(target), split(q0), split(keys))
+    if chunks == 1:
+        out = tuple(o[None] for o in solve(*(p[0] for p in parts)))
+    else:
+        out = jax.lax.map(lambda a: solve(*a), parts)
+    return tuple(join(x) for x in out)
 
 
 # -- the public function -----------------------------------------------------------------

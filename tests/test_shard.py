@@ -121,11 +121,6 @@ def test_ik_sharded_chunked_equals_one_call(two_devices):
     assert r["equal"], r
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="jk.ik's work queue gathers its targets by index, so XLA replicates a sharded "
-    "batch; needs one queue per device in _ik._solve_chunks (see docs/scaling.md)",
-)
 def test_ik_outputs_stay_sharded(two_devices):
     assert two_devices["ik_chunked"]["split"], two_devices["ik_chunked"]
 
