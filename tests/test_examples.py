@@ -209,6 +209,20 @@ def _check_03(out: str):
     assert _scalar(out, "max distance from the second segment =") < 3e-4
 
 
+def _check_04(out: str):
+    pattern = (
+        rf"^(position|computed_torque): max joint error ({FLOAT}) rad, max tip error ({FLOAT}) m, "
+        rf"peak torque ({FLOAT}) ({FLOAT}) N m"
+    )
+    r = {m[0]: [float(x) for x in m[1:]] for m in re.findall(pattern, out, re.M)}
+    assert r["computed_torque"][0] < 0.2 * r["position"][0] and r["position"][0] < 0.15
+    # the first waypoint, 1 m and 1 kg rods: computed torque's tick 0 holds gravity there
+    q, g = np.array([-1.2, 0.5]), 9.81
+    g2 = g * 0.5 * np.cos(q.sum())
+    g1 = g * 1.5 * np.cos(q[0]) + g2
+    assert r["computed_torque"][2] >= g1 - 1e-2 and r["computed_torque"][3] >= g2 - 1e-2
+
+
 def _check_05(out: str):
     targets = _array(out, "targets (x, y, heading):").reshape(-1, 3)
     lengths = _array(out, "final link lengths:")
@@ -228,6 +242,7 @@ CHECKS = {
     "01_fk_jacobians.py": _check_01,
     "02_plots.py": _check_02,
     "03_trajectories.py": _check_03,
+    "04_replay.py": _check_04,
     "05_fit_link_lengths.py": _check_05,
     "README.md": _check_readme,
 }
