@@ -552,3 +552,76 @@ def test_analytic_chains_accept_ints_and_huge_lengths():
     tip = np.asarray(jk.end_effector(chain, np.array([0.2, 3.0, -0.4])))
     want = [3 * np.cos(0.2) + 1e6 * np.cos(-0.2), 3 * np.sin(0.2) + 1e6 * np.sin(-0.2), -0.2]
     np.testing.assert_allclose(tip, want, rtol=1e-14)
+
+
+# -- jk.traj (the cheap, compile-free checks; IK-based paths only as far as validation) ---
+
+
+def test_traj_hostile_values():
+    traj = jk.traj
+    q = np.asarray(traj.linear_joint([0, 0], [1, 2], 5))  # ints
+    np.testing.assert_allclose(q, np.linspace([0.0, 0.0], [1.0, 2.0], 5), atol=1e-15)
+    np.testing.assert_allclose(
+        np.asarray(traj.linear_joint([0.0, 1e6], [1.0, -1e6], 3))[1], [0.5, 0.0], atol=1e-9
+    )
+    assert traj.linear_joint(np.zeros((0, 2)), np.ones((0, 2)), 4).shape == (0, 4, 2)
+    s, sd, sdd = traj.time_scaling("cubic", np.zeros(0), 2.0)
+    assert s.shape == sd.shape == sdd.shape == (0,)
+    # closed form of the cubic 3 u^2 - 2 u^3, from integer times
+    s, _, _ = traj.time_scaling("cubic", [0, 1, 2], 2)
+    np.testing.assert_allclose(np.asarray(s), [0.0, 0.5, 1.0], atol=1e-15)
+    tr = traj.through_waypoints(np.zeros((0, 2, 3)), rate_hz=10.0, segment_duration=0.5)
+    assert tr.q.shape[0] == 0 and tr.q.shape[-1] == 3
+
+
+@pytest.mark.parametrize(
+    "call, argument",
+    [
+        (lambda: jk.traj.linear_joint([0.0, np.nan], [1.0, 1.0], 5), "q_start"),
+        (lambda: jk.traj.linear_joint([0.0, 0.0], [1j, 1.0], 5), "q_end"),
+        (lambda: jk.traj.linear_joint([True, False], [1.0, 1.0], 5), "q_start"),
+        (lambda: jk.traj.linear_joint([0.0, 0.0], [1.0, 1.0, 1.0], 5), "q_end"),
+        (lambda: jk.traj.linear_joint([0.0, 0.0], [1.0, 1.0], 1), "steps"),
+        (lambda: jk.traj.linear_joint([0.0, 0.0], [1.0, 1.0], 2.5), "steps"),
+        (lambda: jk.traj.time_scaling("cubic", [0.0, 1.0], np.nan), "duration"),
+        (lambda: jk.traj.time_scaling("cubic", [True], 1.0), "t"),
+        (lambda: jk.traj.time_scaling("cubc", [0.0], 1.0), "kind"),
+        (lambda: jk.traj.through_waypoints(np.zeros(3)), "waypoints"),
+        (lambda: jk.traj.through_waypoints(np.zeros((1, 2))), "waypoints"),
+        (lambda: jk.traj.through_waypoints([[0.0, 0.0], [np.inf, 1.0]]), "waypoints"),
+        (lambda: jk.traj.through_waypoints(np.zeros((2, 2), bool)), "waypoints"),
+        (lambda: jk.traj.through_waypoints([[0.0, 0.0], [1.0, 1.0]], rate_hz=0), "rate_hz"),
+        (
+            lambda: jk.traj.through_waypoints([[0, 0], [1, 1]], segment_duration=-1),
+            "segment_duration",
+        ),
+        (lambda: jk.traj.through_waypoints([[0, 0], [1, 1]], start=[0, 0, 0]), "start"),
+        (lambda: jk.traj.through_waypoints([[0, 0], [1, 1]], profile="x"), "profile"),
+        (lambda: jk.traj.linear_workspace(jk.planar([1, 1]), [0, 0], [1, 1, 1, 1], 5), "goal"),
+        (lambda: jk.traj.linear_workspace(jk.planar([1, 1]), [0, 0], [np.nan, 1], 5), "goal"),
+        (lambda: jk.traj.linear_workspace(jk.planar([1, 1]), [0, 0, 0], [1, 1], 5), "q_start"),
+        (
+            lambda: jk.traj.through_workspace_points(jk.planar([1, 1]), np.zeros((0, 2)), [0, 0]),
+            "points",
+        ),
+        (
+            lambda: jk.traj.through_workspace_points(
+                jk.planar([1, 1]), np.zeros((3, 2), bool), [0, 0]
+            ),
+            "points",
+        ),
+    ],
+)
+def test_bad_traj_arguments(call, argument):
+    with raises(argument):
+        call()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="waypoints of zero joints (W, 0) give a bare ZeroDivisionError from a reshape; "
+    "fix in jaxkin/traj/_waypoints.py (see report)",
+)
+def test_traj_waypoints_without_joints():
+    with raises("waypoints"):
+        jk.traj.through_waypoints(np.zeros((3, 0)))

@@ -188,25 +188,32 @@ def test_pose_error_of_half_a_turn(chains):
     np.testing.assert_allclose(got, np.stack([pose, pose]), atol=1e-6)
 
 
+def _exp(w):
+    """Rodrigues' formula as its series to second order: exact, with its derivatives, at
+    w = 0 (all the test needs)."""
+    theta2 = jnp.sum(w * w)
+    k = jnp.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    return jnp.eye(3, dtype=w.dtype) + (1 - theta2 / 6) * k + (0.5 - theta2 / 24) * k @ k
+
+
+@jax.jit
+def _log_checks(zero, rots):
+    return (
+        jax.jacfwd(lambda w: _so3.log(_exp(w)))(zero),
+        _so3.log(rots),
+        jax.vmap(jax.jacfwd(_so3.log))(rots),
+    )
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_rotation_log_derivative_at_zero_and_pi(dtype):
-    # log(exp(w)) = w near 0: its derivative at 0 is the identity (Rodrigues, in jnp)
-    def exp(w):
-        theta2 = jnp.sum(w * w)
-        k = jnp.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-        # series for small angles (exact to rounding at theta = 0 with its derivatives)
-        return jnp.eye(3, dtype=w.dtype) + (1 - theta2 / 6) * k + (0.5 - theta2 / 24) * k @ k
-
-    d = jax.jacfwd(lambda w: _so3.log(exp(w)))(jnp.zeros(3, dtype))
-    np.testing.assert_allclose(np.asarray(d), np.eye(3), atol=1e-6)
-    # at pi the log's axis is defined up to sign: values and derivatives stay finite,
-    # and the angle is pi
-    for axis in ([0, 0, 1], [1, 1, 0], [1, -2, 3]):
-        rot = jnp.asarray(_rot(axis, np.pi), dtype)
-        w = np.asarray(_so3.log(rot))
-        np.testing.assert_allclose(np.linalg.norm(w), np.pi, rtol=1e-6)
-        np.testing.assert_allclose(
-            np.abs(w) / np.pi, np.abs(axis) / np.linalg.norm(axis), atol=1e-3
-        )
-        jac = np.asarray(jax.jacfwd(_so3.log)(rot))
-        assert np.all(np.isfinite(jac))
+    axes = np.array([[0, 0, 1], [1, 1, 0], [1, -2, 3]], float)
+    rots = np.stack([_rot(a, np.pi) for a in axes]).astype(dtype)
+    d, logs, jacs = (np.asarray(x) for x in _log_checks(jnp.zeros(3, dtype), rots))
+    # log(exp(w)) = w near 0: its derivative at 0 is the identity
+    np.testing.assert_allclose(d, np.eye(3), atol=1e-6)
+    # at pi the axis is defined up to sign: the angle is pi, values and derivatives finite
+    unit = np.abs(axes) / np.linalg.norm(axes, axis=-1, keepdims=True)
+    np.testing.assert_allclose(np.linalg.norm(logs, axis=-1), np.pi, rtol=1e-6)
+    np.testing.assert_allclose(np.abs(logs) / np.pi, unit, atol=1e-3)
+    assert np.all(np.isfinite(jacs))
