@@ -1,4 +1,4 @@
-"""The `jaxkin` command line: ``jaxkin demo``, ``jaxkin ik`` and ``jaxkin bench``.
+"""The `jaxkin` command line: ``jaxkin demo``, ``ik``, ``replay`` and ``bench``.
 
 Each subcommand is a function ``_cmd_<name>(args) -> int``; `main` parses, turns
 on JAX's on-disk compilation cache (for the command line only: `import jaxkin`
@@ -119,21 +119,27 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     demo = sub.add_parser(
         "demo",
-        help="run the course checks (fk, Jacobians, velocities, torques)",
+        help="run the course pipeline: Jacobians, torques, IK, trajectories, simulated arm",
         description=(
-            "Run the course checks and print them: Jacobian rotation rows, the three Jacobian "
-            "methods, J(q) qdot against a numerical derivative, and joint torques J^T F "
-            "against lever arms. Exit status 0 when every check passes, 1 otherwise."
+            "Run the course pipeline and print each check next to its independent reference: "
+            "Jacobian rotation rows, the three Jacobian methods, J(q) qdot against a "
+            "numerical derivative, joint torques J^T F against lever arms, inverse "
+            "kinematics (numeric and closed form), joint and workspace lines, time scaling, "
+            "teach and repeat and drawing on the simulated 2-DOF arm (MuJoCo MJX, CPU). "
+            "Exit status 0 when every check passes, 1 otherwise."
         ),
     )
     demo.add_argument(
-        "--out", metavar="DIR", help="also write DIR/summary.md (a markdown table of the numbers)"
+        "--out",
+        metavar="DIR",
+        help="also write DIR/summary.md and the pictures (PNGs, GIFs) into DIR",
     )
     demo.add_argument("--quick", action="store_true", help="skip or shorten the slow parts")
     demo.set_defaults(func=_cmd_demo)
-    from . import _cli_ik
+    from . import _cli_ik, _cli_replay
 
     _cli_ik.add_parser(sub)
+    _cli_replay.add_parser(sub)
     bench = sub.add_parser(
         "bench",
         help="run the benchmark scripts in the repository's bench/ folder",
