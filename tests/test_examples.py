@@ -137,6 +137,10 @@ def _check_readme(out: str):
     far = lines[lines.index("True True") + 1].split()
     assert far[0] == "False"
     assert abs(float(far[1]) - (np.sqrt(10.0) - 2.0)) < 1e-4  # closest reach: |t| - 2
+    # the implicit derivative of the 2R solution is the inverse of its Jacobian
+    assert lines[lines.index("True True") + 2] == "True"
+    # trajectories: 2 segments of 200 samples at 100 Hz from a start, the last included
+    assert "(100, 3) (100, 3) (401, 2) 4.0" in lines
     assert lines[-1].startswith("q:")  # the JaxkinError names the argument
 
 
