@@ -7,9 +7,7 @@ Two tables, every figure measured in a fresh subprocess:
   devices forced by ``--xla_force_host_platform_device_count`` and, when the machine
   has an accelerator, on the devices present. The column "outputs" is the layout of
   ``res.q``; "collectives" counts all-gather / all-reduce ops in the compiled program.
-  The row "2 host, per-device queues" swaps in the change proposed for
-  `jaxkin._ik._solve_chunks` (one work queue per device, `_grouped_solve_chunks` below)
-  to measure what it would give; it goes once `jk.ik` does this itself.
+  `jk.ik` runs one work queue per device (since b02be2a), so the outputs stay split.
 - **memory**: the resident memory of a planar run of N targets in chunks of C
   (`jk.ik(..., chunk_size=C)`, jitted): after the targets are built, after compiling,
   and its peak while the compiled solve runs (sampled every 5 ms), against the bytes
@@ -30,7 +28,6 @@ import resource
 import subprocess
 import sys
 import time
-from functools import partial
 
 import numpy as np
 from _common import fmt_rate, fmt_seconds, print_environment, print_table
@@ -58,73 +55,14 @@ def _closed_form_error(q, targets) -> np.ndarray:
     return np.linalg.norm(tip - targets, axis=-1)
 
 
-# -- the proposed change, as an experiment -----------------------------------------------
-
-
-def _grouped_solve_chunks(
-    opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size
-):
-    """`_ik._solve_chunks` with one work queue per device: the proposed change.
-
-    The batch is split into `jax.device_count()` consecutive blocks (when it divides),
-    each with its own queue, vmapped; XLA partitions the vmapped axis of a batch laid
-    across the devices, so each device solves its own rows. Chunks are taken within
-    every block, C / devices rows of each at a time.
-    """
-    import jax
-    import jax.numpy as jnp
-
-    from jaxkin import _ik
-
-    solve = jax.vmap(
-        partial(
-            _ik._solve, opts, chain, tol_pos=tol_pos, tol_rot=tol_rot, max_iters=max_iters,
-            step=step,
-        )
-    )  # fmt: skip
-    size = q0.shape[0]
-    devices = jax.device_count()
-    groups = devices if size % devices == 0 else 1
-    per = size // groups
-    c = per if chunk_size is None else min(per, -(-chunk_size // groups))
-    chunks = -(-per // c)
-    pad = chunks * c - per
-
-    def split(x):  # (size, ...) -> (chunks, groups, c, ...)
-        x = x.reshape((groups, per) + x.shape[1:])
-        if pad:  # each block's last chunk repeats the block's final element
-            x = jnp.concatenate([x, jnp.repeat(x[:, -1:], pad, 1)], 1)
-        return jnp.swapaxes(x.reshape((groups, chunks, c) + x.shape[2:]), 0, 1)
-
-    def join(x):  # (chunks, groups, c, ...) -> (size, ...), padding dropped
-        x = jnp.swapaxes(x, 0, 1).reshape((groups, chunks * c) + x.shape[3:])[:, :per]
-        return x.reshape((size,) + x.shape[2:])
-
-    if groups == 1:  # one device: jk.ik as it is
-        return _ik_solve_chunks(
-            opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size
-        )
-    parts = (split(target), split(q0), split(keys))
-    if chunks == 1:
-        out = tuple(o[None] for o in solve(*(p[0] for p in parts)))
-    else:
-        out = jax.lax.map(lambda a: solve(*a), parts)
-    return tuple(join(x) for x in out)
-
-
 # -- children ----------------------------------------------------------------------------
 
 
-def child_throughput(size: int, runs: int, grouped: bool) -> dict:
+def child_throughput(size: int, runs: int) -> dict:
     import jax
 
     import jaxkin as jk
-    from jaxkin import _ik
 
-    if grouped:
-        global _ik_solve_chunks
-        _ik_solve_chunks = _ik._solve_chunks
-        _ik._solve_chunks = _grouped_solve_chunks
     arm = jk.planar(LINKS)
     targets = _targets(size)
     devices = jax.device_count()
@@ -227,19 +165,12 @@ def _host(devices: int) -> dict:
 def throughput_table(size: int, runs: int) -> None:
     import jax
 
-    cases = [
-        ("1 host device", _host(1), False),
-        ("2 host devices", _host(2), False),
-        ("2 host, per-device queues", _host(2), True),
-    ]
+    cases = [("1 host device", _host(1)), ("2 host devices", _host(2))]
     if jax.default_backend() != "cpu":
-        cases.append((f"present ({jax.default_backend()})", {}, False))
-        if jax.device_count() > 1:
-            cases.append((f"present ({jax.default_backend()}), per-device queues", {}, True))
+        cases.append((f"present ({jax.default_backend()})", {}))
     rows = []
-    for label, env, grouped in cases:
-        args = ["--child-throughput", str(size), "--runs", str(runs)]
-        r = _run_child(args + (["--grouped"] if grouped else []), env)
+    for label, env in cases:
+        r = _run_child(["--child-throughput", str(size), "--runs", str(runs)], env)
         rows.append(
             [
                 label,
@@ -300,7 +231,7 @@ def main() -> None:
     if "--child-throughput" in argv:
         i = argv.index("--child-throughput")
         runs = int(argv[argv.index("--runs") + 1])
-        result = child_throughput(int(argv[i + 1]), runs, "--grouped" in argv)
+        result = child_throughput(int(argv[i + 1]), runs)
         print("RESULT " + json.dumps(result), flush=True)
         return
     if "--child-memory" in argv:
