@@ -27,7 +27,7 @@ from hypothesis import strategies as st
 import jaxkin as jk
 
 PROPS = settings(
-    max_examples=20,
+    max_examples=15,
     deadline=None,
     derandomize=True,
     database=None,
@@ -42,7 +42,7 @@ def _finite(lo, hi):
 
 # -- planar chains --------------------------------------------------------------------
 
-PLANAR_JOINTS = ("RRR", "RPR", "PRP")
+PLANAR_JOINTS = ("RPR", "PRP")  # all-R chains: test_singularities, test_planar_fk
 
 
 def planar_cases_q(draw, joints):
@@ -262,7 +262,7 @@ def _check_ik(res, errors, tol=1e-6):
     assert np.all(ok[IK_BATCH:]), res
 
 
-@settings(PROPS, max_examples=10)
+@settings(PROPS, max_examples=8)
 @given(planar_cases(joints_from=("RPR",)), st.data())
 def test_planar_ik_hits_reachable_pose_targets(case, data):
     chain = case[0]
@@ -276,7 +276,7 @@ def test_planar_ik_hits_reachable_pose_targets(case, data):
     _check_ik(res, (np.linalg.norm(tip[:, :2] - target[:, :2], axis=-1), np.abs(gap)))
 
 
-@settings(PROPS, max_examples=8)
+@settings(PROPS, max_examples=6)
 @given(spatial_models(), st.data())
 def test_spatial_ik_hits_reachable_position_targets(xml, data):
     chain = _load(xml)

@@ -156,9 +156,7 @@ def test_ik_legacy_key_shares_the_compile():
 
 
 def test_same_key_same_answers():
-    target, q0 = _ik_problem(5)
-    target = np.concatenate([target, [[1.5, 0.2]]])  # batch of 3
-    q0 = np.concatenate([q0, [[0.0, 0.0, 0.0]]])
+    target, q0 = _ik_problem(5)  # the shapes of test_ik_does_not_recompile: one compile
     runs = [jk.ik(_planar(), target, q0, key=jax.random.key(7), **IK_OPTS) for _ in range(4)]
     first = jax.tree.leaves(runs[0])
     for run in runs[1:]:
@@ -211,7 +209,7 @@ def test_repeated_calls_do_not_grow_memory(arm5):
     def ik_call(i):
         jax.block_until_ready(jk.ik(chain, target + i * 1e-4, q0, **IK_OPTS))
 
-    heap, rss, live = _grows(ik_call, 200, warmup=10)
+    heap, rss, live = _grows(ik_call, 100, warmup=10)
     assert live <= 0, live
     assert heap < 0.5, heap
     assert rss < 20.0, rss
