@@ -125,11 +125,6 @@ def test_ik_outputs_stay_sharded(two_devices):
     assert two_devices["ik_chunked"]["split"], two_devices["ik_chunked"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="jk.sim.replay commits the MJX model to device 0 (mjx.put_model), which jax "
-    "will not mix with trajectories on two devices; see docs/scaling.md",
-)
 def test_replay_sharded_equals_one_device(two_devices):
     r = two_devices.get("replay")
     assert r is not None, two_devices.get("replay_error")

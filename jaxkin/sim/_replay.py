@@ -98,11 +98,12 @@ def replay(
     tau_in = _check_tau(tau, controller, q_cmd.shape)
 
     mx, d0, qadr, dadr = _simulator(chain, bool(gravity), tick_s / int(substeps))
+    mx, d0 = _replicate_like(q_cmd, (mx, d0))
     dt = np.dtype(d0.qpos.dtype)
     servo = controller == "position"
     closed = controller == "computed_torque"
     use_model = closed or (controller == "torque" and tau_in is None)
-    return _kernel(
+    rep = _kernel(
         mx,
         d0,
         chain,
@@ -118,6 +119,31 @@ def replay(
         qadr=qadr,
         dadr=dadr,
     )
+    return _split_like(q_cmd, rep)
+
+
+def _replicate_like(x, tree):
+    """`tree`'s arrays copied to every device of `x`'s mesh when `x` is laid across several
+    (`jk.shard_batch`): `mjx.put_model` commits the model to one device, and jax does not
+    mix arrays committed to different devices in one computation."""
+    sharding = getattr(x, "sharding", None)
+    if not isinstance(sharding, jax.sharding.NamedSharding) or len(sharding.device_set) < 2:
+        return tree
+    everywhere = jax.sharding.NamedSharding(sharding.mesh, jax.sharding.PartitionSpec())
+    return jax.tree.map(
+        lambda a: jax.device_put(a, everywhere) if isinstance(a, jax.Array) else a, tree
+    )
+
+
+def _split_like(x, tree):
+    """`tree`'s arrays laid out like `x` along their leading axis when `x` is laid across
+    several devices: the fields that are broadcasts (``t``, ``tau_limit``) come out of the
+    kernel replicated, and a batch should come back in one layout."""
+    sharding = getattr(x, "sharding", None)
+    if not isinstance(sharding, jax.sharding.NamedSharding) or len(sharding.device_set) < 2:
+        return tree
+    lead = jax.sharding.NamedSharding(sharding.mesh, jax.sharding.PartitionSpec(*sharding.spec[:1]))
+    return jax.tree.map(lambda a: jax.device_put(a, lead), tree)
 
 
 #: the latest simulators built, by chain values and options (a model takes ~10 ms to build)
