@@ -540,7 +540,8 @@ def _parse_key(key):
     if dtype is not None and jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key) and key.shape == ():
         return key
     if dtype is not None and np.dtype(dtype) == np.uint32 and tuple(key.shape) == (2,):
-        return key  # a legacy jax.random.PRNGKey
+        # a legacy jax.random.PRNGKey: as a typed key, so both kinds share one compile
+        return jax.random.wrap_key_data(key)
     raise JaxkinError(
         f"key: expected a jax.random key (jax.random.key(seed)), got {v.describe(key)}"
     )
@@ -632,10 +633,13 @@ def ik(
         raise JaxkinError(f"method: expected one of {METHODS}, got {method!r}")
     target = v.as_float(target, "target")
     kind, tail = _target_kind(chain, target)
+    if kind == "pose" and not chain.planar:
+        _check_rigid(target)
     batch = target.shape[: target.ndim - tail]
     if q0 is None:
         q0 = default_q0(chain)
     q0 = v.joint_config(chain, q0, "q0")
+    v.check_finite(q0, "q0")
     batch = _broadcast(batch, q0.shape[:-1])
     restarts = _positive_int(restarts, "restarts", minimum=0)
     if max_iters is None:
@@ -648,6 +652,8 @@ def ik(
     step = _parse_step(step, method)
     fixed_step = step is not None
     key = _parse_key(key)
+    if not isinstance(limits, bool | np.bool_):
+        raise JaxkinError(f"limits: expected True or False, got {v.describe(limits)}")
     opts = _Options(method, kind, restarts, bool(limits), fixed_step)
 
     size = int(np.prod(batch, dtype=np.int64))
@@ -672,6 +678,27 @@ def ik(
         rot_error=rot.reshape(batch),
         iterations=its.reshape(batch),
     )
+
+
+def _check_rigid(target):
+    """(..., 4, 4) spatial pose targets must be rigid transforms (where finite and concrete:
+    a NaN target is left to come back with success=False)."""
+    if v.is_tracer(target) or not target.size:
+        return
+    t = np.asarray(target, np.float64).reshape(-1, 4, 4)
+    t = t[np.all(np.isfinite(t), axis=(-2, -1))]
+    if not len(t):
+        return
+    tol = 1e-3 if np.dtype(target.dtype).itemsize < 8 else 1e-6
+    r = t[:, :3, :3]
+    ortho = float(np.abs(np.swapaxes(r, -1, -2) @ r - np.eye(3)).max())
+    last = float(np.abs(t[:, 3] - [0.0, 0.0, 0.0, 1.0]).max())
+    if ortho > tol or last > tol or np.any(np.linalg.det(r) < 0):
+        raise JaxkinError(
+            "target: expected (..., 4, 4) rigid transforms (an orthonormal rotation with "
+            f"det +1 and last row (0, 0, 0, 1)), got max |R^T R - I| = {ortho:.3g}, "
+            f"max |last row - (0, 0, 0, 1)| = {last:.3g}"
+        )
 
 
 def _broadcast(a, b):

@@ -347,11 +347,6 @@ def test_ik_empty_batches(chains, planar_good):
     assert res.q.shape == (2, 0, 5) and res.rot_error.shape == (2, 0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="jk.ik runs from a NaN q0 and returns a NaN q (success=False); fix in _ik.py: "
-    "v.check_finite(q0, 'q0') after v.joint_config(chain, q0, 'q0')",
-)
 def test_ik_non_finite_q0_is_refused(planar_good):
     chain, good = planar_good
     with raises("q0", "finite"):
@@ -402,11 +397,6 @@ def test_ik_non_finite_pose_fails_alone(arm5_pose):
     assert np.all(np.isfinite(np.asarray(res.q)))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a (4, 4) target whose rotation is not a rotation (2 R) or whose last row is "
-    "not (0, 0, 0, 1) is solved and reported as success; fix in _ik.py (see report)",
-)
 @pytest.mark.parametrize("defect", ["scaled", "last-row"])
 def test_ik_refuses_a_pose_that_is_not_rigid(arm5_pose, defect):
     chain, pose = arm5_pose
@@ -617,11 +607,6 @@ def test_bad_traj_arguments(call, argument):
         call()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="waypoints of zero joints (W, 0) give a bare ZeroDivisionError from a reshape; "
-    "fix in jaxkin/traj/_waypoints.py (see report)",
-)
 def test_traj_waypoints_without_joints():
     with raises("waypoints"):
         jk.traj.through_waypoints(np.zeros((3, 0)))

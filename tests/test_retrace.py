@@ -142,11 +142,6 @@ def test_ik_does_not_recompile():
     assert seen == [], seen
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a legacy uint32 key (jax.random.PRNGKey) compiles the solver a second time: "
-    "fix in _ik._parse_key: return jax.random.wrap_key_data(key) for the uint32 case",
-)
 def test_ik_legacy_key_shares_the_compile():
     target, q0 = _ik_problem(0)
     jk.ik(_planar(), target, q0, key=jax.random.key(3), **IK_OPTS)

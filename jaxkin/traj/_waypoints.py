@@ -101,6 +101,8 @@ def through_waypoints(
     if w.ndim < 2:
         raise JaxkinError(f"waypoints: expected shape (..., W, n), got shape {tuple(w.shape)}")
     n = w.shape[-1]
+    if n == 0:
+        raise JaxkinError(f"waypoints: expected at least one joint, got shape {tuple(w.shape)}")
     v.check_finite(w, "waypoints")
     batch = w.shape[:-2]
     if start is not None:
