@@ -1,12 +1,13 @@
 """Numerical inverse kinematics: gradient descent (as taught) and Levenberg-Marquardt.
 
-One kernel solves one target from one sequence of seeds; `vmap` batches it and
-`jit` compiles the whole batch into one computation. Every element runs its own
-`while_loop` state: it stops iterating (its state freezes) as soon as it
-converges, and moves on to its next random seed when an attempt stalls, so
-restarts cost nothing for targets solved by the first seed. Under `vmap` the
-loop runs until the slowest element is done (lanes execute in lockstep on SIMD
-units and GPUs); converged lanes are frozen, not recomputed into the answer.
+The whole batch is one jitted computation, a work queue (`_queue`): a number of slots
+iterate in lockstep, each on one target; a slot moves on to the target's next random
+seed when an attempt stalls, and to the next target when its target is done (solved,
+or out of seeds), so restarts cost only the targets that need them and a batch costs
+about its total work. `_plan` sizes the queue per backend: on a CPU the seeds of a
+target run one after another; on an accelerator a small batch runs them side by side.
+With several devices each runs its own queue over its block of the batch. Derivatives
+of the answers come from the solved condition (`jaxkin._ik_grad`), never from the loop.
 """
 
 from __future__ import annotations
