@@ -448,28 +448,24 @@ def _solve_chunks(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, st
     # the blocks, so each device solves its own rows; the answers do not change.
     groups = jax.device_count()
     if groups > 1 and size % groups == 0:
-        return _solve_blocks(jax.vmap(solve), groups, target, q0, keys, chunk_size)
-    if chunk_size is None or chunk_size >= size:
-        return solve(target, q0, keys)
-    # chunks of bounded memory, one after the other; pad the last chunk by repeating
-    # the final element and drop the padding afterwards
-    chunks = -(-size // chunk_size)
-    pad = chunks * chunk_size - size
+        blocks = jax.vmap(solve)
+    else:  # one block, solved as it is (no vmap over a single block)
+        groups = 1
 
-    def split(x):
-        x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) if pad else x
-        return x.reshape((chunks, chunk_size) + x.shape[1:])
+        def blocks(*parts):
+            return tuple(out[None] for out in solve(*(p[0] for p in parts)))
 
-    out = jax.lax.map(lambda a: solve(*a), (split(target), split(q0), split(keys)))
-    return tuple(x.reshape((chunks * chunk_size,) + x.shape[2:])[:size] for x in out)
+    return _solve_blocks(blocks, groups, target, q0, keys, chunk_size)
 
 
 def _solve_blocks(solve, groups, target, q0, keys, chunk_size):
-    """`solve` (vmapped) over `groups` consecutive blocks of the batch, each in chunks of
-    ceil(chunk_size / groups) rows; a block's last chunk repeats its final element."""
+    """`solve` over `groups` consecutive blocks of the batch (it maps (groups, c, ...)
+    arrays to (groups, c, ...) answers), each block in chunks of ceil(chunk_size / groups)
+    rows, one chunk after the other (bounded memory); a block's last chunk repeats its
+    final element, and the padding is dropped from the answers."""
     size = q0.shape[0]
     per = size // groups
-    c = per if chunk_size is None else min(per, -(-chunk_size // groups))
+    c = max(1, per if chunk_size is None else min(per, -(-chunk_size // groups)))  # 0: empty
     chunks = -(-per // c)
     pad = chunks * c - per
 
