@@ -98,7 +98,11 @@ def replay(
     tau_in = _check_tau(tau, controller, q_cmd.shape)
 
     mx, d0, qadr, dadr = _simulator(chain, bool(gravity), tick_s / int(substeps))
-    mx, d0 = _replicate_like(q_cmd, (mx, d0))
+    spread = _spread(q_cmd)
+    if spread is not None:
+        # `mjx.put_model` commits the model to one device, and jax does not mix arrays
+        # committed to different devices in one computation: copy it to every device
+        mx, d0 = _put((mx, d0), spread, ())
     dt = np.dtype(d0.qpos.dtype)
     servo = controller == "position"
     closed = controller == "computed_torque"
@@ -119,31 +123,28 @@ def replay(
         qadr=qadr,
         dadr=dadr,
     )
-    return _split_like(q_cmd, rep)
+    if spread is None:
+        return rep
+    # the fields that are broadcasts (t, tau_limit) come out of the kernel replicated; a
+    # batch comes back in one layout, split along its leading axis like the trajectories
+    return _put(rep, spread, spread.spec[:1])
 
 
-def _replicate_like(x, tree):
-    """`tree`'s arrays copied to every device of `x`'s mesh when `x` is laid across several
-    (`jk.shard_batch`): `mjx.put_model` commits the model to one device, and jax does not
-    mix arrays committed to different devices in one computation."""
+def _spread(x):
+    """`x`'s `NamedSharding` when it is laid across several devices (`jk.shard_batch`),
+    else None."""
     sharding = getattr(x, "sharding", None)
-    if not isinstance(sharding, jax.sharding.NamedSharding) or len(sharding.device_set) < 2:
-        return tree
-    everywhere = jax.sharding.NamedSharding(sharding.mesh, jax.sharding.PartitionSpec())
+    if isinstance(sharding, jax.sharding.NamedSharding) and len(sharding.device_set) > 1:
+        return sharding
+    return None
+
+
+def _put(tree, sharding, spec):
+    """`tree`'s arrays laid out on `sharding`'s mesh by `spec`."""
+    target = jax.sharding.NamedSharding(sharding.mesh, jax.sharding.PartitionSpec(*spec))
     return jax.tree.map(
-        lambda a: jax.device_put(a, everywhere) if isinstance(a, jax.Array) else a, tree
+        lambda a: jax.device_put(a, target) if isinstance(a, jax.Array) else a, tree
     )
-
-
-def _split_like(x, tree):
-    """`tree`'s arrays laid out like `x` along their leading axis when `x` is laid across
-    several devices: the fields that are broadcasts (``t``, ``tau_limit``) come out of the
-    kernel replicated, and a batch should come back in one layout."""
-    sharding = getattr(x, "sharding", None)
-    if not isinstance(sharding, jax.sharding.NamedSharding) or len(sharding.device_set) < 2:
-        return tree
-    lead = jax.sharding.NamedSharding(sharding.mesh, jax.sharding.PartitionSpec(*sharding.spec[:1]))
-    return jax.tree.map(lambda a: jax.device_put(a, lead), tree)
 
 
 #: the latest simulators built, by chain values and options (a model takes ~10 ms to build)
