@@ -45,25 +45,15 @@ POS_TOL, ROT_TOL = 1e-3, np.deg2rad(1.0)
 
 
 sys.path.insert(0, os.path.join(HERE, "peers"))
-from run_peers import UrdfChain  # noqa: E402  (NumPy fk from the URDF: imports no jax)
+from run_peers import UrdfChain, pose_errors  # noqa: E402  (NumPy, from the URDF; no jax)
 
 
 def judge(chain, q, targets, lo, hi, slack=1e-6):
     """Success per target by an independent NumPy fk of the URDF: (success, pos, rot)."""
-    pos, rot = _pose_errors(chain.fk(np.asarray(q, np.float64)), targets)
+    pos, rot = pose_errors(chain.fk(np.asarray(q, np.float64)), targets)
     q = np.asarray(q, np.float64)
     inside = np.all((q >= lo - slack) & (q <= hi + slack), -1) & np.all(np.isfinite(q), -1)
     return (pos < POS_TOL) & (rot < ROT_TOL) & inside, pos, rot
-
-
-def _pose_errors(T, target):
-    pos = np.linalg.norm(T[:, :3, 3] - target[:, :3, 3], axis=-1)
-    rel = np.swapaxes(target[:, :3, :3], -1, -2) @ T[:, :3, :3]
-    w = np.stack(
-        [rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], -1
-    )
-    rot = np.arctan2(np.linalg.norm(w, axis=-1) / 2, (np.trace(rel, axis1=1, axis2=2) - 1) / 2)
-    return pos, rot
 
 
 def run_peers(args, problem_path: str, out_path: str, retries: int) -> dict | None:
