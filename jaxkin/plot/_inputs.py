@@ -9,6 +9,7 @@ import numpy as np
 
 from .._errors import JaxkinError
 from .._kinematics import fk, jacobian
+from .._validate import check_finite
 
 # One compiled program per chain and padded length (see `_padded`), instead of the
 # dozens of small eager compiles a new length costs otherwise.
@@ -36,12 +37,8 @@ def array(x, name: str, *, finite: bool = True) -> np.ndarray:
     if arr.dtype.kind not in "fiu":
         raise JaxkinError(f"{name}: expected a real array, got dtype {arr.dtype}")
     arr = arr.astype(np.float64)
-    bad = ~np.isfinite(arr)
-    if finite and bad.any():
-        first = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise JaxkinError(
-            f"{name}: expected finite values, got {int(bad.sum())} NaN/inf (first at index {first})"
-        )
+    if finite:
+        check_finite(arr, name)
     return arr
 
 
