@@ -105,8 +105,7 @@ def run(args) -> int:
     else:
         rep = sim.repeat_waypoints(arm, way, args.segment, **opts)
     elapsed = time.perf_counter() - start
-    log = {k: np.asarray(getattr(rep, k)) for k in ("t", "q_cmd", "q", "qd", "tau", "ee")}
-    log["ee_cmd"] = np.asarray(rep.ee_cmd)
+    log = {k: np.asarray(getattr(rep, k)) for k in ("t", "q_cmd", "q", "qd", "tau", "ee", "ee_cmd")}
     np.savez(os.path.join(args.out, "replay.npz"), **log)
     plot.replay(rep, chain=arm).savefig(os.path.join(args.out, "replay.png"), dpi=100)
     every = max(1, len(log["t"]) // 120)  # about 120 frames

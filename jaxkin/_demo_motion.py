@@ -39,6 +39,12 @@ def _line_distance(points, a, b):
     return off, along / np.linalg.norm(b - a)
 
 
+def _tip_xy(q):
+    """(..., 2) the tip of a planar arm of unit links at q (..., n): NumPy, summed angles."""
+    theta = np.cumsum(q, -1)
+    return np.stack([np.cos(theta).sum(-1), np.sin(theta).sum(-1)], -1)
+
+
 def joint_line(ctx: Context) -> Section:
     """The course's joint-space line: RRR from [pi/4, pi/2, pi/2] to [0, pi/2, 0]."""
     arm = planar([1.0, 1.0, 1.0])
@@ -84,9 +90,7 @@ def workspace_line(ctx: Context) -> Section:
     steps = 100
     Q, res = traj.linear_workspace(arm, q_a, goal, steps, full_output=True)
     Q = np.asarray(Q, np.float64)
-    # the tip by an independent NumPy fk (summed angles)
-    theta = np.cumsum(Q, -1)
-    tip = np.stack([np.cos(theta).sum(-1), np.sin(theta).sum(-1)], -1)
+    tip = _tip_xy(Q)  # by an independent NumPy fk
     off, frac = _line_distance(tip, tip[0], goal)
     dq = np.abs(np.diff(Q, axis=0)).max()
     tol = 1e-3  # the IK tolerance of float32 position targets is 1e-4 m
@@ -121,7 +125,8 @@ def workspace_line(ctx: Context) -> Section:
     )
 
 
-def _peak_torque_move(ctx: Context, profile: str, controller: str = "computed_torque"):
+def _peak_torque_move(profile: str):
+    """The simulated 2-DOF arm's replay of one 1 s move under computed torque."""
     from . import sim
 
     arm = planar([1.0, 1.0])
@@ -132,13 +137,12 @@ def _peak_torque_move(ctx: Context, profile: str, controller: str = "computed_to
         jnp.asarray(goal, _dtype()), segment_duration=1.0, rate_hz=RATE_HZ, start=start,
         profile=profile,
     )  # fmt: skip
-    rep = sim.replay(arm, tr, controller=controller)
-    return tr, rep
+    return sim.replay(arm, tr, controller="computed_torque")
 
 
 def profiles_and_torque(ctx: Context) -> Section:
     """Time scaling: the peak speed of each profile, and the torque it costs on the arm."""
-    rows, values = [], {"peak_torque": {}}
+    rows = []
     # independent: the closed-form peaks of s(t) on [0, 1]: max s' and max |s''|
     closed = {
         "linear": (1.0, None),
@@ -157,9 +161,8 @@ def profiles_and_torque(ctx: Context) -> Section:
         )
     peaks = {}
     for kind in ("linear", "quintic"):
-        _, rep = _peak_torque_move(ctx, kind)
+        rep = _peak_torque_move(kind)
         peaks[kind] = float(np.abs(np.asarray(rep.tau)).max())
-    values["peak_torque"] = peaks
     ok &= peaks["linear"] > 1.5 * peaks["quintic"]
     return Section(
         title="Time scaling: profiles, and the torque a 1 s move costs on the simulated arm",
@@ -180,13 +183,8 @@ def profiles_and_torque(ctx: Context) -> Section:
             "linear profile's peak torque more than 1.5x the quintic's"
         ),
         ok=bool(ok),
-        values=values,
+        values={"peak_torque": peaks},
     )
-
-
-def _tip_xy(q):
-    theta = np.cumsum(q, -1)
-    return np.stack([np.cos(theta).sum(-1), np.sin(theta).sum(-1)], -1)
 
 
 def teach_and_repeat(ctx: Context) -> Section:
