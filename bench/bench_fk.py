@@ -473,7 +473,15 @@ def main():
     parser.add_argument(
         "--kernel-batch", type=int, default=100_000, help="batch of the planar kernel comparison"
     )
+    parser.add_argument(
+        "--unroll", action="store_true", help="experiment: unroll the spatial joint scan"
+    )
     args = parser.parse_args()
+    if args.unroll:
+        from jaxkin import _spatial
+
+        _spatial._SCAN_UNROLL = True
+        print("spatial joint scan unrolled")
     sections = ["kernels"] if args.kernels else [s.strip() for s in args.only.split(",")]
     unknown = set(sections) - set(SECTIONS)
     if unknown:

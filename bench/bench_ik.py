@@ -209,19 +209,26 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--unroll", action="store_true", help="experiment: unroll the spatial joint scan"
     )
+    parser.add_argument(
+        "--check-every", type=int, help="experiment: loop iterations per test of the condition"
+    )
     args = parser.parse_args(argv)
     args.ptk_retries = [int(r) for r in args.ptk_retries.split(",")]
     from jaxkin import _ik
 
     _ik._PLAN_FOR = args.plan or _ik._PLAN_FOR
     _ik._WIDE = args.wide or _ik._WIDE
+    _ik._CHECK_EVERY = args.check_every or _ik._CHECK_EVERY
     if args.unroll:
         from jaxkin import _spatial
 
         _spatial._SCAN_UNROLL = True
     print_environment()
     plan = _ik._PLAN_FOR or f"by backend ({jax.default_backend()})"
-    print(f"IK plan: {plan}, wide {_ik._WIDE}; spatial scan unrolled: {args.unroll}\n")
+    print(
+        f"IK plan: {plan}, wide {_ik._WIDE}, condition tested every {_ik._check_every()} "
+        f"iterations; spatial scan unrolled: {args.unroll}\n"
+    )
     for i, n in enumerate(int(float(x)) for x in args.n.split(",")):
         if i:  # the peers run once, at the first size
             args.peers = ""

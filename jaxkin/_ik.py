@@ -364,7 +364,11 @@ def _queue(opts: _Options, chain, target, seeds, lanes, tol_pos, tol_rot, max_it
     def busy(s):
         return jnp.any(s["idx"] < size)
 
-    s = jax.lax.while_loop(busy, body, state)
+    # on an accelerator the loop's test costs a device-to-host copy and a wait: test it
+    # every few iterations (a finished queue steps on unchanged: the answers are the same)
+    every = _check_every()
+    steps = body if every == 1 else lambda s: jax.lax.fori_loop(0, every, lambda _, s: body(s), s)
+    s = jax.lax.while_loop(busy, steps, state)
     return s["out_q"], s["out_e"], s["out_it"]
 
 
@@ -381,6 +385,20 @@ def _lane_count(size: int) -> int:
 _WIDE = 1 << 17
 #: "cpu" or "accelerator" to force a plan (tests, bench); None: by the default backend
 _PLAN_FOR = None
+#: loop iterations between two tests of the loop's condition; None: by the plan (1 on a
+#: CPU, `_ACCELERATOR_EVERY` on an accelerator)
+_CHECK_EVERY = None
+_ACCELERATOR_EVERY = 1
+
+
+def _plan_kind() -> str:
+    return _PLAN_FOR or ("cpu" if jax.default_backend() == "cpu" else "accelerator")
+
+
+def _check_every() -> int:
+    if _CHECK_EVERY is not None:
+        return _CHECK_EVERY
+    return 1 if _plan_kind() == "cpu" else _ACCELERATOR_EVERY
 
 
 def _plan(size: int, n_seeds: int) -> tuple[int, int]:
@@ -393,8 +411,7 @@ def _plan(size: int, n_seeds: int) -> tuple[int, int]:
     about max_iters iterations instead of up to (restarts + 1) max_iters. The answers
     then may differ from the CPU's (another seed may win) but meet the same tolerances.
     """
-    plan = _PLAN_FOR or ("cpu" if jax.default_backend() == "cpu" else "accelerator")
-    if plan == "cpu":
+    if _plan_kind() == "cpu":
         return 1, _lane_count(size)
     groups = max(1, min(n_seeds, _WIDE // max(size, 1)))
     items = size * groups

@@ -74,10 +74,28 @@ def check_last_dim(x, name: str, sizes: tuple[int, ...], what: str):
         raise JaxkinError(f"{name}: expected shape {want} {what}, got shape {tuple(x.shape)}")
 
 
+#: elements from which a check of a JAX array's values runs where the array lives (one
+#: reduction on the device and a bool back) instead of copying the array to the host
+DEVICE_CHECK_SIZE = 1 << 16
+
+
+def _on_device(x) -> bool:
+    return isinstance(x, jax.Array) and x.size >= DEVICE_CHECK_SIZE
+
+
+def all_finite(x) -> bool:
+    """True when every value of the concrete array `x` is finite."""
+    if _on_device(x):
+        return bool(jnp.isfinite(x).all())
+    return bool(np.all(np.isfinite(np.asarray(x))))
+
+
 def check_finite(x, name: str, *, nonnegative: bool = False):
     """Raise on NaN/inf (and negative values if asked) when `x` is concrete."""
     if is_tracer(x):
         return
+    if _on_device(x) and all_finite(x) and not (nonnegative and bool((x < 0).any())):
+        return  # a large array is copied to the host only to describe what is wrong
     arr = np.asarray(x)
     bad = ~np.isfinite(arr)
     if np.any(bad):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import math
 
 import jax
@@ -107,7 +106,10 @@ def replay(
     servo = controller == "position"
     closed = controller == "computed_torque"
     use_model = closed or (controller == "torque" and tau_in is None)
-    rep = _kernel(
+    static = _STATIC_CONTROLLER
+    kernel = _kernel_static if static else _kernel
+    flag_values = (servo, use_model, closed)
+    rep = kernel(
         mx,
         d0,
         chain,
@@ -115,10 +117,10 @@ def replay(
         q_cmd,
         qd_cmd,
         qdd_cmd,
-        np.zeros(q_cmd.shape, q_cmd.dtype) if tau_in is None else tau_in.astype(q_cmd.dtype),
+        jnp.zeros_like(q_cmd) if tau_in is None else tau_in.astype(q_cmd.dtype),
         limit.astype(dt),
         np.asarray(ctl.bandwidth(1.0 / tick_s), dt),
-        np.array([servo, use_model, closed]),
+        flag_values if static else np.array(flag_values),
         substeps=int(substeps),
         qadr=qadr,
         dadr=dadr,
@@ -184,8 +186,11 @@ def _simulator(chain, gravity: bool, timestep: float):
 # All three controllers share one compiled kernel, chosen by traced flags (unbatched, so
 # `lax.cond` stays a branch under vmap): an MJX step takes many seconds to compile on a
 # CPU, and a session that compares controllers should pay for it once.
-@functools.partial(jax.jit, static_argnames=("substeps", "qadr", "dadr"))
-def _kernel(
+#: experiment: one kernel per controller (static flags, no branch per tick)
+_STATIC_CONTROLLER = False
+
+
+def _kernel_fn(
     mx, d0, chain, t, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps, qadr, dadr
 ):
     """The `Replay` of a batch (..., T, n) of commands (see `replay`)."""
@@ -215,6 +220,10 @@ def _kernel(
         ee_cmd=_ee(chain, q_cmd).astype(out),
         tau_limit=jnp.broadcast_to(limit.astype(out), lead + (n,)),
     )
+
+
+_kernel = jax.jit(_kernel_fn, static_argnames=("substeps", "qadr", "dadr"))
+_kernel_static = jax.jit(_kernel_fn, static_argnames=("substeps", "qadr", "dadr", "flags"))
 
 
 def _replay_one(
@@ -253,7 +262,11 @@ def _replay_one(
             gain = jnp.where(closed, omega, 0.0)
             return ctl.computed_torque(mass, bias, gain, q, qd, qc, qdc, qddc)
 
-        held = jnp.clip(jax.lax.cond(use_model, model_torque, lambda: tin), -limit, limit)
+        if isinstance(use_model, bool):
+            held = model_torque() if use_model else tin
+        else:
+            held = jax.lax.cond(use_model, model_torque, lambda: tin)
+        held = jnp.clip(held, -limit, limit)
 
         def substep(_, carry):  # the servo's own loop runs at the physics rate
             d, total = carry
@@ -318,25 +331,33 @@ def _check_trajectory(chain, trajectory):
     t = v.as_float(trajectory.t, "trajectory.t")
     if v.is_tracer(t):
         raise JaxkinError("trajectory: t must be concrete (replay reads the control rate from it)")
-    times = np.asarray(t, np.float64)
-    if times.shape[-1:] != q.shape[-2:-1]:
+    if t.shape[-1:] != q.shape[-2:-1]:
         raise JaxkinError(
-            f"trajectory: expected t of shape (..., {q.shape[-2]}), got shape {times.shape}"
+            f"trajectory: expected t of shape (..., {q.shape[-2]}), got shape {tuple(t.shape)}"
         )
-    for name, arr in (("t", times), *fields.items()):
-        if not v.is_tracer(arr) and not np.all(np.isfinite(np.asarray(arr))):
+    for name, arr in (("t", t), *fields.items()):
+        # a batch's arrays are checked where they live (a bool comes back, not the batch)
+        if not v.is_tracer(arr) and not v.all_finite(arr):
             raise JaxkinError(f"trajectory: expected finite values, {name} has NaN or inf")
-    rows = times.reshape(-1, times.shape[-1])
-    steps = np.diff(rows, axis=-1)
-    tick = float((rows[0, -1] - rows[0, 0]) / (rows.shape[-1] - 1))
+    rows = jnp.reshape(t, (-1, t.shape[-1]))
+    first = np.asarray(rows[0], np.float64)
+    tick = float((first[-1] - first[0]) / (len(first) - 1))
+    lo, hi, top = (float(x) for x in _step_range(rows))
     # float32 times carry rounding of a few ulps of the largest time
-    slack = 1e-6 * tick + 8 * float(np.finfo(np.dtype(t.dtype)).eps) * np.abs(rows).max()
-    if not tick > 0 or np.max(np.abs(steps - tick)) > slack:
+    slack = 1e-6 * tick + 8 * float(np.finfo(np.dtype(t.dtype)).eps) * top
+    if not tick > 0 or max(hi - tick, tick - lo) > slack:
         raise JaxkinError(
             f"trajectory: expected t evenly spaced and increasing, the same in every row of a "
-            f"batch; got steps from {steps.min()} to {steps.max()} s"
+            f"batch; got steps from {lo} to {hi} s"
         )
-    return rows[0].astype(q.dtype), fields["q"], fields["qd"], fields["qdd"], tick
+    return first.astype(q.dtype), fields["q"], fields["qd"], fields["qdd"], tick
+
+
+@jax.jit
+def _step_range(rows):
+    """(least step, largest step, largest |t|) of (R, T) sample times, on their device."""
+    steps = jnp.diff(rows, axis=-1)
+    return steps.min(), steps.max(), jnp.abs(rows).max()
 
 
 def _check_limit(torque_limit, n):
