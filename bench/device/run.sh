@@ -47,6 +47,11 @@ for SECTION in "$@"; do
         run fk-unroll python3 bench_fk.py --only throughput --sizes 1e7 --runs 5 --unroll
         run fk-kernels python3 bench_fk.py --kernels --kernel-batch 10000000 --runs 5
         ;;
+    profile)
+        run profile-ik python3 device/profile.py ik --n 2000
+        run profile-ik-unroll python3 device/profile.py ik --n 2000 --unroll
+        run profile-fk python3 device/profile.py fk --n 1e7
+        ;;
     replay)
         run replay python3 bench_replay.py --sizes 1024,8192,65536 --runs 5 --static
         ;;
@@ -56,4 +61,4 @@ for SECTION in "$@"; do
     esac
 done
 # the tables, short: the lines a reader needs first
-cd "$OUT" && grep -h -E "^== |jaxkin, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|static-controller|IK plan" ./*.txt
+cd "$OUT" && grep -h -E "^== |jaxkin, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|static-controller|IK plan|wall .* per call|busy" ./*.txt

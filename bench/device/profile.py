@@ -1,0 +1,107 @@
+"""Where the device time of one call goes: the kernels of a jitted call, by total time.
+
+    python3 bench/device/profile.py ik --n 2000       # Panda IK (bench_ik's problem)
+    python3 bench/device/profile.py fk --n 10000000   # Panda fk, all frames
+
+Traces a few steady calls with `jax.profiler.trace`, reads the trace back with
+`jax.profiler.ProfileData` (no TensorBoard needed) and prints, per device plane, the
+busy time (sum of kernel durations) against the wall time, and the kernels that take
+the most time, with their counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import glob
+import os
+import sys
+import tempfile
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, os.path.join(os.path.dirname(HERE), "peers"))
+from _common import panda_urdf  # noqa: E402
+from run_peers import UrdfChain  # noqa: E402
+
+import jaxkin as jk  # noqa: E402
+
+
+def ik_call(n: int, restarts: int, max_iters: int):
+    urdf = panda_urdf()
+    chain = jk.load(urdf, ee="panda_link8")
+    lo, hi = (np.asarray(x, np.float64) for x in np.asarray(chain.limits).T)
+    rng = np.random.default_rng(0)
+    targets = UrdfChain(urdf, "panda_link8").fk(rng.uniform(lo, hi, (n, chain.dof)))
+    q0 = rng.uniform(lo, hi, (n, chain.dof))
+    tol = (0.5e-3, np.deg2rad(0.5))
+    f = jax.jit(lambda t, q: jk.ik(chain, t, q, restarts=restarts, max_iters=max_iters, tol=tol))
+    return f, (jnp.asarray(targets, jnp.float32), jnp.asarray(q0, jnp.float32))
+
+
+def fk_call(n: int, *_):
+    chain = jk.load(panda_urdf(), ee="panda_link8")
+    lo, hi = (np.asarray(x, np.float32) for x in np.asarray(chain.limits).T)
+    q = jnp.asarray(np.random.default_rng(0).uniform(lo, hi, (n, chain.dof)), jnp.float32)
+    return jax.jit(lambda q: jk.fk(chain, q)), (q,)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("what", choices=("ik", "fk"))
+    parser.add_argument("--n", type=float, default=2000)
+    parser.add_argument("--restarts", type=int, default=32)
+    parser.add_argument("--max-iters", type=int, default=20)
+    parser.add_argument("--calls", type=int, default=3)
+    parser.add_argument("--top", type=int, default=25)
+    parser.add_argument("--unroll", action="store_true", help="unroll the spatial joint scan")
+    args = parser.parse_args()
+    if args.unroll:
+        from jaxkin import _spatial
+
+        _spatial._SCAN_UNROLL = True
+    make = ik_call if args.what == "ik" else fk_call
+    f, inputs = make(int(args.n), args.restarts, args.max_iters)
+    for _ in range(3):
+        jax.block_until_ready(f(*inputs))
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        with jax.profiler.trace(tmp):
+            for _ in range(args.calls):
+                jax.block_until_ready(f(*inputs))
+        wall = (time.perf_counter() - start) / args.calls
+        path = glob.glob(os.path.join(tmp, "**", "*.xplane.pb"), recursive=True)[0]
+        data = jax.profiler.ProfileData.from_file(path)
+    print(f"{args.what} n={int(args.n)}: wall {wall * 1e3:.3f} ms per call ({args.calls} traced)")
+    planes = list(data.planes)
+    print("planes:", ", ".join(f"{p.name} ({len(list(p.lines))} lines)" for p in planes))
+    for plane in planes:
+        if not plane.name.startswith("/device:"):
+            continue
+        for line in plane.lines:
+            total = collections.Counter()
+            count = collections.Counter()
+            for ev in line.events:
+                total[ev.name] += ev.duration_ns
+                count[ev.name] += 1
+            busy = sum(total.values())
+            if not busy:
+                continue
+            print(
+                f"{plane.name} / {line.name}: {sum(count.values()) / args.calls:.0f} events, "
+                f"busy {busy / args.calls / 1e6:.3f} ms per call"
+            )
+            for name, ns in total.most_common(args.top):
+                print(
+                    f"  {ns / args.calls / 1e3:10.1f} us  {count[name] / args.calls:7.0f} x  "
+                    f"{ns / count[name] / 1e3:8.2f} us  {name[:110]}"
+                )
+
+
+if __name__ == "__main__":
+    main()
