@@ -238,9 +238,10 @@ def _replay_one(
     """
     mjx = import_mjx()
     servo, use_model, closed = flags[0], flags[1], flags[2]
-    qadr, dadr = np.asarray(qadr), np.asarray(dadr)
-    block = np.ix_(dadr, dadr)
-    act = np.arange(len(dadr))
+    # static slices where the indices are a contiguous run (the usual case): they fuse
+    # with their neighbours, where a gather or scatter is a kernel of its own on a GPU
+    qadr, dadr, act = _index(qadr), _index(dadr), _index(range(len(dadr)))
+    block = (dadr, dadr) if isinstance(dadr, slice) else np.ix_(dadr, dadr)
 
     def at(d, q, qd):
         return d.replace(qpos=d.qpos.at[qadr].set(q), qvel=d.qvel.at[dadr].set(qd))
@@ -279,6 +280,14 @@ def _replay_one(
 
     _, log = jax.lax.scan(tick, start, (q_cmd, qd_cmd, qdd_cmd, tau_in))
     return log
+
+
+def _index(idx):
+    """`idx` (static ints) as a slice when it is a contiguous increasing run, else an array."""
+    idx = np.asarray(idx, dtype=int)
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
 
 
 def _ee(chain, q):
