@@ -17,6 +17,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import jax.scipy.linalg
 import numpy as np
 
 from . import _validate as v
@@ -246,7 +247,7 @@ def _queue(opts: _Options, chain, target, seeds, lanes, tol_pos, tol_rot, max_it
         m = jjt.shape[-1]
         scale = jnp.trace(jjt, axis1=-2, axis2=-1) / m + eps
         a = jjt + (lam * scale)[:, None, None] * jnp.eye(m, dtype=dt)
-        return _jt_e(jac, spd_solve(a, e))
+        return _jt_e(jac, _SOLVERS[_SOLVE](a, e))
 
     def propose(s):
         e, jac, q = s["e"], s["jac"], s["q"]
@@ -255,6 +256,8 @@ def _queue(opts: _Options, chain, target, seeds, lanes, tol_pos, tol_rot, max_it
             if opts.limits:
                 # active set: joints at a limit that the step pushes outwards are held
                 # there and the others solve for the rest (plain clipping stalls there)
+                if _HELD_BY == "gradient":
+                    dq = _jt_e(jac, e)  # the descent direction of |e|^2 (KKT's sign test)
                 held = ((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))
                 free = lm_step(jnp.where(held[:, None, :], 0.0, jac), e, s["lam"])
                 dq = jnp.where(held, 0.0, free)
@@ -388,6 +391,14 @@ _PLAN_FOR = None
 #: loop iterations between two tests of the loop's condition; None: by the plan (1 on a
 #: CPU, `_ACCELERATOR_EVERY` on an accelerator)
 _CHECK_EVERY = None
+#: experiments: the LM system's solver, and the active set's test
+_SOLVE = "unrolled"
+_HELD_BY = "step"
+_SOLVERS = {
+    "unrolled": spd_solve,
+    "lu": lambda a, b: jnp.linalg.solve(a, b[..., None])[..., 0],
+    "cholesky": lambda a, b: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(a), b),
+}
 _ACCELERATOR_EVERY = 1
 
 

@@ -8,31 +8,39 @@ vectorizes over the batch (and is just as good on a GPU).
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jax import lax
 
 
 def spd_solve(a, b):
-    """Solve ``a x = b`` for symmetric positive definite ``a`` (..., m, m), ``b`` (..., m)."""
+    """Solve ``a x = b`` for symmetric positive definite ``a`` (..., m, m), ``b`` (..., m).
+
+    A Cholesky factorization a = L L^T written out entry by entry. It keeps the reciprocal
+    square roots of the pivots, so that it has m `rsqrt`s and no division: on a GPU every
+    such operation whose result several entries use ends a fused kernel, and a chain of
+    them would be a chain of kernels.
+    """
     m = a.shape[-1]
     low = [[None] * m for _ in range(m)]
+    inv = [None] * m  # 1 / L_jj
     for i in range(m):
         for j in range(i + 1):
             acc = a[..., i, j]
             for k in range(j):
                 acc = acc - low[i][k] * low[j][k]
             if i == j:
-                low[i][i] = jnp.sqrt(jnp.maximum(acc, jnp.finfo(a.dtype).tiny))
+                inv[i] = lax.rsqrt(jnp.maximum(acc, jnp.finfo(a.dtype).tiny))
             else:
-                low[i][j] = acc / low[j][j]
+                low[i][j] = acc * inv[j]
     y = [None] * m
     for i in range(m):
         acc = b[..., i]
         for k in range(i):
             acc = acc - low[i][k] * y[k]
-        y[i] = acc / low[i][i]
+        y[i] = acc * inv[i]
     x = [None] * m
     for i in reversed(range(m)):
         acc = y[i]
         for k in range(i + 1, m):
             acc = acc - low[k][i] * x[k]
-        x[i] = acc / low[i][i]
+        x[i] = acc * inv[i]
     return jnp.stack(x, -1)

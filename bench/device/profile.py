@@ -60,7 +60,12 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=3)
     parser.add_argument("--top", type=int, default=25)
     parser.add_argument("--unroll", action="store_true", help="unroll the spatial joint scan")
+    parser.add_argument("--solve", choices=("unrolled", "lu", "cholesky"))
     args = parser.parse_args()
+    if args.solve:
+        from jaxkin import _ik
+
+        _ik._SOLVE = args.solve
     if args.unroll:
         from jaxkin import _spatial
 

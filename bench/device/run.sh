@@ -42,6 +42,14 @@ for SECTION in "$@"; do
         run ik-unroll-every8 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers \
             --unroll --check-every 8
         ;;
+    ik2)  # the LM system's solver and the active set's test, at batch 2000
+        A="--n 2000 --restarts 32 --max-iters 20 --no-peers --unroll"
+        run ik2-base $IK $A
+        run ik2-lu $IK $A --solve lu
+        run ik2-chol $IK $A --solve cholesky
+        run ik2-grad $IK $A --held gradient
+        run ik2-lu-grad $IK $A --solve lu --held gradient
+        ;;
     fk)
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
         run fk-unroll python3 bench_fk.py --only throughput --sizes 1e7 --runs 5 --unroll
@@ -50,6 +58,7 @@ for SECTION in "$@"; do
     profile)
         run profile-ik python3 device/profile.py ik --n 2000
         run profile-ik-unroll python3 device/profile.py ik --n 2000 --unroll
+        run profile-ik-lu python3 device/profile.py ik --n 2000 --unroll --solve lu
         run profile-fk python3 device/profile.py fk --n 1e7
         ;;
     replay)
