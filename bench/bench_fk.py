@@ -474,14 +474,16 @@ def main():
         "--kernel-batch", type=int, default=100_000, help="batch of the planar kernel comparison"
     )
     parser.add_argument(
-        "--unroll", action="store_true", help="experiment: unroll the spatial joint scan"
+        "--unroll",
+        choices=("all", "none"),
+        help="experiment: unroll the spatial joint scan, or not (default: by backend)",
     )
     args = parser.parse_args()
     if args.unroll:
         from jaxkin import _spatial
 
-        _spatial._SCAN_UNROLL = True
-        print("spatial joint scan unrolled")
+        _spatial._SCAN_UNROLL = True if args.unroll == "all" else 1
+        print(f"spatial joint scan unroll: {_spatial._scan_unroll()}")
     sections = ["kernels"] if args.kernels else [s.strip() for s in args.only.split(",")]
     unknown = set(sections) - set(SECTIONS)
     if unknown:

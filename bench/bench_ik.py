@@ -207,7 +207,9 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--wide", type=int, help="experiment: the accelerator plan's slots")
     parser.add_argument(
-        "--unroll", action="store_true", help="experiment: unroll the spatial joint scan"
+        "--unroll",
+        choices=("all", "none"),
+        help="experiment: unroll the spatial joint scan, or not (default: by backend)",
     )
     parser.add_argument(
         "--check-every", type=int, help="experiment: loop iterations per test of the condition"
@@ -216,7 +218,7 @@ def main(argv=None) -> int:
     parser.add_argument("--held", choices=("step", "gradient"), help="experiment")
     args = parser.parse_args(argv)
     args.ptk_retries = [int(r) for r in args.ptk_retries.split(",")]
-    from jaxkin import _ik
+    from jaxkin import _ik, _spatial
 
     _ik._PLAN_FOR = args.plan or _ik._PLAN_FOR
     _ik._WIDE = args.wide or _ik._WIDE
@@ -224,14 +226,12 @@ def main(argv=None) -> int:
     _ik._SOLVE = args.solve or _ik._SOLVE
     _ik._HELD_BY = args.held or _ik._HELD_BY
     if args.unroll:
-        from jaxkin import _spatial
-
-        _spatial._SCAN_UNROLL = True
+        _spatial._SCAN_UNROLL = True if args.unroll == "all" else 1
     print_environment()
     plan = _ik._PLAN_FOR or f"by backend ({jax.default_backend()})"
     print(
         f"IK plan: {plan}, wide {_ik._WIDE}, condition tested every {_ik._check_every()} "
-        f"iterations; spatial scan unrolled: {args.unroll}; solve {_ik._SOLVE}, "
+        f"iterations; spatial scan unroll {_spatial._scan_unroll()}; solve {_ik._SOLVE}, "
         f"held by {_ik._HELD_BY}\n"
     )
     for i, n in enumerate(int(float(x)) for x in args.n.split(",")):

@@ -251,9 +251,17 @@ def _geometric_jacobian(chain, lines, points, first):
     return jnp.stack(rows, 1)
 
 
-# steps of the joint scan unrolled into one loop iteration (1: none; True: all). Read at
-# trace time, so bench/ can compare settings per backend.
-_SCAN_UNROLL = 1
+#: steps of the joint scan unrolled into one loop iteration (1: none; True: all; None: by
+#: the default backend: none on a CPU (see `_spatial_frames`), all on an accelerator, where
+#: every loop step costs kernel launches and unrolled steps fuse into one kernel; measured
+#: in bench/README.md, "On a GPU"). Read at trace time, so bench/ can compare settings.
+_SCAN_UNROLL = None
+
+
+def _scan_unroll():
+    if _SCAN_UNROLL is not None:
+        return _SCAN_UNROLL
+    return 1 if jax.default_backend() == "cpu" else True
 
 
 def _spatial_frames(chain: SpatialChain, q, out=()):
@@ -318,6 +326,6 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     if "lines" in out:
         xs["axis"] = chain.axes.astype(dt)
     x0 = jnp.broadcast_to(np.eye(3, 4, dtype=dt)[..., None], (3, 4, size))
-    x, ys = jax.lax.scan(step, x0, xs, unroll=_SCAN_UNROLL)
+    x, ys = jax.lax.scan(step, x0, xs, unroll=_scan_unroll())
     end = jnp.concatenate([chain.A_rot[n].astype(dt), a_pos[n][:, None]], 1)
     return ys, _compose(x, end[..., None])

@@ -59,7 +59,11 @@ def main() -> None:
     parser.add_argument("--max-iters", type=int, default=20)
     parser.add_argument("--calls", type=int, default=3)
     parser.add_argument("--top", type=int, default=25)
-    parser.add_argument("--unroll", action="store_true", help="unroll the spatial joint scan")
+    parser.add_argument(
+        "--unroll",
+        choices=("all", "none"),
+        help="experiment: unroll the spatial joint scan, or not (default: by backend)",
+    )
     parser.add_argument("--solve", choices=("unrolled", "lu", "cholesky"))
     args = parser.parse_args()
     if args.solve:
@@ -69,7 +73,7 @@ def main() -> None:
     if args.unroll:
         from jaxkin import _spatial
 
-        _spatial._SCAN_UNROLL = True
+        _spatial._SCAN_UNROLL = True if args.unroll == "all" else 1
     make = ik_call if args.what == "ik" else fk_call
     f, inputs = make(int(args.n), args.restarts, args.max_iters)
     for _ in range(3):

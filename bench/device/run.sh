@@ -2,7 +2,7 @@
 # The GPU runs of issue 7, section by section, on the device machine (bench/README.md,
 # "On a GPU"). Run from the repository root there:
 #
-#     bash bench/device/run.sh ik fk replay      # sections, in order
+#     bash bench/device/run.sh goal replay fk ik2 profile     # sections, in order
 #
 # Needs the wheels in .whl (mujoco, mujoco-mjx and their needs, pytorch_kinematics and
 # its needs) and the Panda URDF in .gpu/panda.urdf, both carried with the call. Each
@@ -29,37 +29,29 @@ run() {  # run NAME COMMAND...: one experiment, its output kept, a time limit of
     echo "== $name: rc $? after $((SECONDS - start)) s" | tee -a "$OUT/$SECTION.txt"
 }
 
+nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv
 for SECTION in "$@"; do
     case $SECTION in
-    env)
-        run env nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv
+    goal)  # the issue's IK problem, with the peer in the same run
+        run goal32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 $PEER
+        run goal24 $IK --n 2000,1e6 --restarts 24 --max-iters 20 --no-peers
         ;;
-    ik)  # the goal runs with the peer, then the loop's variants at batch 2000
-        run ik-goal $IK --n 2000,1e6 --restarts 32 --max-iters 20 $PEER
-        run ik-every4 $IK --n 2000 --restarts 32 --max-iters 20 --no-peers --check-every 4
-        run ik-every8 $IK --n 2000 --restarts 32 --max-iters 20 --no-peers --check-every 8
-        run ik-unroll $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --unroll
-        run ik-unroll-every8 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers \
-            --unroll --check-every 8
-        ;;
-    ik2)  # the LM system's solver and the active set's test, at batch 2000
-        A="--n 2000 --restarts 32 --max-iters 20 --no-peers --unroll"
-        run ik2-base $IK $A
+    ik2)  # variants at batch 2000: the joint scan, the LM solver, the active set's test
+        A="--n 2000 --restarts 32 --max-iters 20 --no-peers"
+        run ik2-no-unroll $IK $A --unroll none
         run ik2-lu $IK $A --solve lu
         run ik2-chol $IK $A --solve cholesky
         run ik2-grad $IK $A --held gradient
-        run ik2-lu-grad $IK $A --solve lu --held gradient
-        ;;
-    fk)
-        run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
-        run fk-unroll python3 bench_fk.py --only throughput --sizes 1e7 --runs 5 --unroll
-        run fk-kernels python3 bench_fk.py --kernels --kernel-batch 10000000 --runs 5
+        run ik2-every8 $IK $A --check-every 8
         ;;
     profile)
         run profile-ik python3 device/profile.py ik --n 2000
-        run profile-ik-unroll python3 device/profile.py ik --n 2000 --unroll
-        run profile-ik-lu python3 device/profile.py ik --n 2000 --unroll --solve lu
         run profile-fk python3 device/profile.py fk --n 1e7
+        ;;
+    fk)
+        run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
+        run fk-no-unroll python3 bench_fk.py --only throughput --sizes 1e7 --runs 5 --unroll none
+        run fk-kernels python3 bench_fk.py --kernels --kernel-batch 10000000 --runs 5
         ;;
     replay)
         run replay python3 bench_replay.py --sizes 1024,8192,65536 --runs 5 --static
@@ -70,4 +62,4 @@ for SECTION in "$@"; do
     esac
 done
 # the tables, short: the lines a reader needs first
-cd "$OUT" && grep -h -E "^== |jaxkin, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|static-controller|IK plan|wall .* per call|busy" ./*.txt
+cd "$OUT" && grep -h -E "^== |jaxkin, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|static-controller|IK plan|wall .* per call|busy|^ +[0-9.]+ us" ./*.txt
