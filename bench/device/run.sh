@@ -51,6 +51,8 @@ for SECTION in "$@"; do
     fk)
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
         run fk-no-unroll python3 bench_fk.py --only throughput --sizes 1e7 --runs 5 --unroll none
+        ;;
+    kernels)  # the planar kernel candidates at 1e7
         run fk-kernels python3 bench_fk.py --kernels --kernel-batch 10000000 --runs 5
         ;;
     replay)
