@@ -55,6 +55,13 @@ for SECTION in "$@"; do
     kernels)  # the planar kernel candidates at 1e7
         run fk-kernels python3 bench_fk.py --kernels --kernel-batch 10000000 --runs 5
         ;;
+    short)  # the shortest useful call: the IK goal with the peer, replay at both ends, fk
+        run goal32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 $PEER
+        run replay python3 bench_replay.py --sizes 1024,65536 --runs 3 --static
+        run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
+        run ik2-lu $IK --n 2000 --restarts 32 --max-iters 20 --no-peers --solve lu
+        run ik2-grad $IK --n 2000 --restarts 32 --max-iters 20 --no-peers --held gradient
+        ;;
     replay)
         run replay python3 bench_replay.py --sizes 1024,8192,65536 --runs 5 --static
         ;;
