@@ -211,9 +211,6 @@ def main(argv=None) -> int:
         choices=("all", "none"),
         help="experiment: unroll the spatial joint scan, or not (default: by backend)",
     )
-    parser.add_argument(
-        "--check-every", type=int, help="experiment: loop iterations per test of the condition"
-    )
     parser.add_argument("--solve", choices=("unrolled", "lu", "cholesky"), help="experiment")
     parser.add_argument("--held", choices=("step", "gradient"), help="experiment")
     args = parser.parse_args(argv)
@@ -222,7 +219,6 @@ def main(argv=None) -> int:
 
     _ik._PLAN_FOR = args.plan or _ik._PLAN_FOR
     _ik._WIDE = args.wide or _ik._WIDE
-    _ik._CHECK_EVERY = args.check_every or _ik._CHECK_EVERY
     _ik._SOLVE = args.solve or _ik._SOLVE
     _ik._HELD_BY = args.held or _ik._HELD_BY
     if args.unroll:
@@ -230,9 +226,8 @@ def main(argv=None) -> int:
     print_environment()
     plan = _ik._PLAN_FOR or f"by backend ({jax.default_backend()})"
     print(
-        f"IK plan: {plan}, wide {_ik._WIDE}, condition tested every {_ik._check_every()} "
-        f"iterations; spatial scan unroll {_spatial._scan_unroll()}; solve {_ik._SOLVE}, "
-        f"held by {_ik._HELD_BY}\n"
+        f"IK plan: {plan}, wide {_ik._WIDE}; spatial scan unroll {_spatial._scan_unroll()}; "
+        f"solve {_ik._SOLVE}, held by {_ik._HELD_BY}\n"
     )
     for i, n in enumerate(int(float(x)) for x in args.n.split(",")):
         if i:  # the peers run once, at the first size

@@ -367,11 +367,7 @@ def _queue(opts: _Options, chain, target, seeds, lanes, tol_pos, tol_rot, max_it
     def busy(s):
         return jnp.any(s["idx"] < size)
 
-    # on an accelerator the loop's test costs a device-to-host copy and a wait: test it
-    # every few iterations (a finished queue steps on unchanged: the answers are the same)
-    every = _check_every()
-    steps = body if every == 1 else lambda s: jax.lax.fori_loop(0, every, lambda _, s: body(s), s)
-    s = jax.lax.while_loop(busy, steps, state)
+    s = jax.lax.while_loop(busy, body, state)
     return s["out_q"], s["out_e"], s["out_it"]
 
 
@@ -383,15 +379,14 @@ def _lane_count(size: int) -> int:
     return min(size, max(256, -(-size // 8)))
 
 
-#: slots that keep an accelerator busy (GPU: one loop iteration costs about the same
-#: from a few thousand up to this many slots; bench/bench_ik.py --wide)
+#: the most slots of the accelerator plan (on an H200 a loop iteration of the Panda's
+#: solver took ~90 us at 2000 slots and ~310 us at 66000; bench/README.md, "On a GPU")
 _WIDE = 1 << 17
 #: "cpu" or "accelerator" to force a plan (tests, bench); None: by the default backend
 _PLAN_FOR = None
-#: loop iterations between two tests of the loop's condition; None: by the plan (1 on a
-#: CPU, `_ACCELERATOR_EVERY` on an accelerator)
-_CHECK_EVERY = None
-#: experiments: the LM system's solver, and the active set's test
+#: experiments (bench_ik.py --solve, --held): the LM system's solver, and what the active
+#: set tests, the LM step ("step") or the descent direction J^T e ("gradient", one solve
+#: less per iteration, slightly lower success on the CPU; bench/README.md)
 _SOLVE = "unrolled"
 _HELD_BY = "step"
 _SOLVERS = {
@@ -399,17 +394,10 @@ _SOLVERS = {
     "lu": lambda a, b: jnp.linalg.solve(a, b[..., None])[..., 0],
     "cholesky": lambda a, b: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(a), b),
 }
-_ACCELERATOR_EVERY = 1
 
 
 def _plan_kind() -> str:
     return _PLAN_FOR or ("cpu" if jax.default_backend() == "cpu" else "accelerator")
-
-
-def _check_every() -> int:
-    if _CHECK_EVERY is not None:
-        return _CHECK_EVERY
-    return 1 if _plan_kind() == "cpu" else _ACCELERATOR_EVERY
 
 
 def _plan(size: int, n_seeds: int) -> tuple[int, int]:

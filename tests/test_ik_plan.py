@@ -56,28 +56,3 @@ def test_plan_override_is_read(monkeypatch, plan):
     monkeypatch.setattr(_ik, "_PLAN_FOR", plan)
     groups, _ = _ik._plan(4, 3)
     assert (groups > 1) == (plan == "accelerator")
-
-
-@pytest.mark.parametrize("plan", ["cpu", "accelerator"])
-def test_condition_tested_every_few_iterations(monkeypatch, plan):
-    """Testing the loop's condition every k iterations changes nothing in the answers."""
-    monkeypatch.setattr(_ik, "_PLAN_FOR", plan)
-    monkeypatch.setattr(_ik, "_WIDE", 64)
-    rng = np.random.default_rng(3)
-    targets = np.concatenate([_tip(rng.uniform(-np.pi, np.pi, (18, 3))), [[3.0, 0.0]]])
-    q0 = np.array([0.0, np.pi, 0.0])
-    results = []
-    # the setting is read when the solver is traced: each run has its own static
-    # chunk_size (one chunk either way), so each traces anew
-    for every, chunk in ((1, 1000), (3, 1001)):
-        monkeypatch.setattr(_ik, "_CHECK_EVERY", every)
-        res = jk.ik(ARM, targets, q0, restarts=3, tol=1e-9, max_iters=30, chunk_size=chunk)
-        results.append(res)
-    one, three = results
-    assert np.all(np.asarray(one.success)[:18]) and not np.asarray(one.success)[18]
-    for a, b in zip(
-        (one.q, one.success, one.pos_error, one.iterations),
-        (three.q, three.success, three.pos_error, three.iterations),
-        strict=True,
-    ):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

@@ -42,7 +42,6 @@ for SECTION in "$@"; do
         run ik2-lu $IK $A --solve lu
         run ik2-chol $IK $A --solve cholesky
         run ik2-grad $IK $A --held gradient
-        run ik2-every8 $IK $A --check-every 8
         ;;
     profile)
         run profile-ik python3 device/profile.py ik --n 2000
