@@ -203,3 +203,46 @@ def test_bad_planar_wrench(arm, wrench, fragment):
 def test_bad_spatial_wrench_size(arm5, size):
     with raises("wrench", r"\(\.\.\., 3\) or \(\.\.\., 6\)"):
         jk.joint_torques(arm5, np.zeros(5), np.ones(size))
+
+
+# -- large arrays are checked on their device ----------------------------------------------
+
+
+def test_large_arrays_checked_where_they_live():
+    """Arrays of DEVICE_CHECK_SIZE elements or more are reduced on their device; the
+    verdict and the message must be those of the host check."""
+    from jaxkin import _validate as v
+
+    size = v.DEVICE_CHECK_SIZE + 3
+    good = jnp.linspace(0.0, 1.0, size)
+    v.check_finite(good, "x", nonnegative=True)  # nothing to say
+    assert v.all_finite(good)
+    bad = good.at[size - 2].set(jnp.nan)
+    assert not v.all_finite(bad)
+    with pytest.raises(jk.JaxkinError, match=rf"x: expected finite values, got 1 bad of {size}"):
+        v.check_finite(bad, "x")
+    negative = good.at[7].set(-1.0)
+    v.check_finite(negative, "x")  # finite, and negatives allowed
+    with pytest.raises(jk.JaxkinError, match=r"x: expected values >= 0, got 1 bad .* at index \(7,\)"):
+        v.check_finite(negative, "x", nonnegative=True)
+
+
+def test_replay_checks_a_large_batch_on_its_device():
+    """jk.sim.replay's trajectory checks (finite values, even spacing) on a batch too large
+    to copy to the host: the same errors as for a small one (no simulation runs)."""
+    from jaxkin.sim._replay import _check_trajectory
+
+    arm = jk.planar([1.0, 1.0])
+    batch, steps = 400, 201  # 80400 samples per field: checked on the device
+    t = jnp.broadcast_to(jnp.arange(steps) * 0.01, (batch, steps))
+    q = jnp.zeros((batch, steps, 2))
+    traj = jk.traj.Trajectory(t=t, q=q, qd=q, qdd=q)
+    times, *_, tick = _check_trajectory(arm, traj)
+    np.testing.assert_allclose(tick, 0.01, rtol=1e-6)
+    np.testing.assert_allclose(times, np.arange(steps) * 0.01, atol=1e-6)
+    nan_qd = jk.traj.Trajectory(t=t, q=q, qd=q.at[batch - 1, 5, 1].set(jnp.nan), qdd=q)
+    with pytest.raises(jk.JaxkinError, match="qd has NaN or inf"):
+        _check_trajectory(arm, nan_qd)
+    uneven = jk.traj.Trajectory(t=t.at[batch - 1, 100].add(0.004), q=q, qd=q, qdd=q)
+    with pytest.raises(jk.JaxkinError, match="evenly spaced"):
+        _check_trajectory(arm, uneven)

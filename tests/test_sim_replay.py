@@ -335,3 +335,11 @@ def test_bad_trajectories(arm, quintic):
         jk.sim.replay(arm, quintic.q)
     with pytest.raises(jk.JaxkinError, match="chain"):
         jk.sim.replay("arm", quintic)
+
+
+def test_joint_indices_as_slices_only_when_contiguous():
+    x = np.arange(10.0) * 3
+    for idx in ([0, 1, 2], [4, 5], [2, 4, 5], [5, 4], [3]):
+        got = _replay._index(idx)
+        assert isinstance(got, slice) == (idx in ([0, 1, 2], [4, 5], [3]))
+        np.testing.assert_array_equal(x[got], x[np.asarray(idx)])
