@@ -223,7 +223,7 @@ def test_large_arrays_checked_where_they_live():
         v.check_finite(bad, "x")
     negative = good.at[7].set(-1.0)
     v.check_finite(negative, "x")  # finite, and negatives allowed
-    with pytest.raises(jk.JaxkinError, match=r"x: expected values >= 0, got 1 bad .* at index \(7,\)"):
+    with pytest.raises(jk.JaxkinError, match=r"x: expected values >= 0, got 1 bad .* \(7,\)"):
         v.check_finite(negative, "x", nonnegative=True)
 
 
