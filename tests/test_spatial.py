@@ -421,3 +421,25 @@ def test_stacked_geometry_is_refused_with_a_pointer_to_vmap():
     both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), chain, moved)
     got = jax.vmap(jk.end_effector, in_axes=(0, None))(both, q)
     np.testing.assert_allclose(got[1, :3, 3] - got[0, :3, 3], [0, 0, 0.5], atol=1e-12)
+
+
+def test_joint_scan_unrolled_on_accelerators_and_equal(monkeypatch):
+    """The joint recursion runs as a loop on a CPU and unrolled elsewhere; both compute
+    the same frames and Jacobians (each setting traced at a batch shape of its own)."""
+    from jaxkin import _spatial
+
+    monkeypatch.setattr(_spatial, "_SCAN_UNROLL", None)
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert _spatial._scan_unroll() is True
+    monkeypatch.setattr(jax, "default_backend", lambda: "cpu")
+    assert _spatial._scan_unroll() == 1
+    chain = jk.load(os.path.join(os.path.dirname(__file__), "models", "arm5.xml"), ee="link5")
+    q = np.random.default_rng(4).uniform(-1.0, 1.0, (7, chain.dof))
+    outs = []
+    for unroll, rows in ((1, 5), (True, 6)):
+        monkeypatch.setattr(_spatial, "_SCAN_UNROLL", unroll)
+        outs.append(
+            [np.asarray(x)[:5] for x in (jk.fk(chain, q[:rows]), jk.jacobians(chain, q[:rows]))]
+        )
+    for loop, unrolled in zip(*outs, strict=True):
+        np.testing.assert_allclose(unrolled, loop, rtol=1e-6, atol=1e-6)
