@@ -282,6 +282,9 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     re-ran the whole chain, and sin/cos ran once per matrix entry), which made the
     Panda's pose and Jacobian 10-20x slower at batch 1e3-1e4 and its compile 3-5x
     longer (``bench/bench_kernels.py``). Each step is one elementwise loop over (3, 4, B) rows.
+    On an accelerator the scan is unrolled (`_scan_unroll`): there each loop step costs
+    kernel launches, and the Panda's IK at batch 2000 took 6.9 ms unrolled against 7.8 ms
+    as a loop on an H200 (the same at 1e6; bench/README.md, "On a GPU").
     """
     ranks = {"A_rot": 3, "A_pos": 2, "axes": 2, "refs": 1, "limits": 2}
     stacked = [
