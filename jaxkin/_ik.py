@@ -17,7 +17,6 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg
 import numpy as np
 
 from . import _validate as v
@@ -389,10 +388,18 @@ _PLAN_FOR = None
 #: less per iteration, slightly lower success on the CPU; bench/README.md)
 _SOLVE = "unrolled"
 _HELD_BY = "step"
+
+
+def _cho_solve(a, b):
+    from jax.scipy.linalg import cho_factor, cho_solve  # an experiment: not at import time
+
+    return cho_solve(cho_factor(a), b)
+
+
 _SOLVERS = {
     "unrolled": spd_solve,
     "lu": lambda a, b: jnp.linalg.solve(a, b[..., None])[..., 0],
-    "cholesky": lambda a, b: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(a), b),
+    "cholesky": _cho_solve,
 }
 
 

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 
 from .._errors import JaxkinError
+from .._kinematics import _check_chain as check_chain
 from .._kinematics import fk, jacobian
 from .._validate import check_finite
 
@@ -17,13 +18,6 @@ _fk = jax.jit(fk)
 _jacobian = jax.jit(jacobian)
 
 REPLAY_FIELDS = ("t", "q_cmd", "q", "qd", "tau", "ee", "ee_cmd", "tau_limit")
-
-
-def check_chain(chain):
-    if not hasattr(chain, "_frames") or not hasattr(chain, "joints"):
-        raise JaxkinError(
-            f"chain: expected a chain from jk.planar or jk.load, got {type(chain).__name__}"
-        )
 
 
 def array(x, name: str, *, finite: bool = True) -> np.ndarray:

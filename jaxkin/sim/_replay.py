@@ -10,6 +10,7 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
+from .._kinematics import _check_chain as check_chain
 from ..traj._trajectory import Trajectory
 from . import _controllers as ctl
 from ._model import arm_model, import_mjx
@@ -79,7 +80,7 @@ def replay(
     ``ee`` and ``ee_cmd`` are the end-effector positions from `chain`'s kinematics
     (planar (…, T, 2), spatial (…, T, 3)). Fields come back in the trajectory's dtype.
     """
-    _check_chain(chain)
+    _check_simulated_chain(chain)
     traj = _check_trajectory(chain, trajectory)
     t, q_cmd, qd_cmd, qdd_cmd, tick_s = traj
     n = chain.dof
@@ -301,11 +302,8 @@ def _ee(chain, q):
 # -- host-side checks ------------------------------------------------------------------------
 
 
-def _check_chain(chain):
-    if not hasattr(chain, "_frames") or not hasattr(chain, "joints"):
-        raise JaxkinError(
-            f"chain: expected a chain from jk.planar or jk.load, got {type(chain).__name__}"
-        )
+def _check_simulated_chain(chain):
+    check_chain(chain)
     if not chain.planar and not getattr(chain, "source", ""):
         raise JaxkinError("chain: a spatial chain must come from jk.load (it keeps no model)")
     leaves = jax.tree_util.tree_leaves(chain)
