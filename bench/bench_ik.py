@@ -38,10 +38,13 @@ from _common import (
 )
 
 import jaxkin as jk
+from jaxkin import _ik
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PEERS_PY = os.path.join(HERE, ".peers", "bin", "python")
 POS_TOL, ROT_TOL = 1e-3, np.deg2rad(1.0)
+#: --fused: the settings of jaxkin._ik._FUSED to time (None: by backend)
+FUSED_VARIANTS = {"auto": (None,), "on": (True,), "off": (False,), "both": (True, False)}
 
 
 sys.path.insert(0, os.path.join(HERE, "peers"))
@@ -84,40 +87,49 @@ def panda_problem(args, n: int) -> None:
     # targets from the NumPy fk, so the problem does not depend on jaxkin's own fk
     targets = ref.fk(q_true)
 
-    solve = jax.jit(
-        lambda t, q: jk.ik(
-            chain, t, q, restarts=restarts, max_iters=max_iters, tol=(POS_TOL * 0.5, ROT_TOL * 0.5)
-        )
-    )
     t32 = jnp.asarray(targets, jnp.float32)
     q32 = jnp.asarray(q0, jnp.float32)
-    start = time.perf_counter()
-    compiled = solve.lower(t32, q32).compile()
-    compile_s = time.perf_counter() - start
-    times = []
-    for _ in range(args.runs):
+    rows = []
+    best = None
+    for fused in FUSED_VARIANTS[args.fused]:
+        _ik._FUSED = fused  # read when jk.ik is traced: each variant compiles its own
+        solve = jax.jit(
+            lambda t, q: jk.ik(
+                chain, t, q, restarts=restarts, max_iters=max_iters,
+                tol=(POS_TOL * 0.5, ROT_TOL * 0.5),
+            )
+        )  # fmt: skip
         start = time.perf_counter()
-        res = jax.block_until_ready(compiled(t32, q32))
-        times.append(time.perf_counter() - start)
-    ok, pos, rot = judge(ref, np.asarray(res.q), targets, lo, hi, slack=0.0)
-    claimed = np.asarray(res.success)
-    its = np.asarray(res.iterations)
-    rows = [
-        [
-            f"jaxkin lm (f32, restarts={restarts}, max_iters={max_iters})",
-            fmt_seconds(min(times)),
-            f"{100 * ok.mean():.2f} %",
-            f"{1e3 * np.median(pos):.3g} mm",
-            "1.00",
-        ]
-    ]
-    print(
-        f"jaxkin, {n} targets: compile {fmt_seconds(compile_s)}; steady "
-        f"{', '.join(fmt_seconds(t) for t in times)}; iterations mean {its.mean():.1f}, "
-        f"max {its.max()}; claimed success {100 * claimed.mean():.2f} % "
-        f"(agrees with the independent check for {100 * np.mean(claimed == ok):.2f} %)",
-        flush=True,
-    )
+        compiled = solve.lower(t32, q32).compile()
+        compile_s = time.perf_counter() - start
+        times = []
+        for _ in range(args.runs):
+            start = time.perf_counter()
+            res = jax.block_until_ready(compiled(t32, q32))
+            times.append(time.perf_counter() - start)
+        best = min(times) if best is None else best
+        ok, pos, rot = judge(ref, np.asarray(res.q), targets, lo, hi, slack=0.0)
+        claimed = np.asarray(res.success)
+        its = np.asarray(res.iterations)
+        name = {None: "", True: ", fused kernel", False: ", XLA loop"}[fused]
+        rows.append(
+            [
+                f"jaxkin lm (f32, restarts={restarts}, max_iters={max_iters}{name})",
+                fmt_seconds(min(times)),
+                f"{100 * ok.mean():.2f} %",
+                f"{1e3 * np.median(pos):.3g} mm",
+                f"{min(times) / best:.2f}",
+            ]
+        )
+        print(
+            f"jaxkin{name}, {n} targets: compile {fmt_seconds(compile_s)}; steady "
+            f"{', '.join(fmt_seconds(t) for t in times)}; iterations mean {its.mean():.1f}, "
+            f"max {its.max()}; claimed success {100 * claimed.mean():.2f} % "
+            f"(agrees with the independent check for {100 * np.mean(claimed == ok):.2f} %)",
+            flush=True,
+        )
+    _ik._FUSED = None
+    times = [best]
     if args.peers:
         with tempfile.TemporaryDirectory() as tmp:
             prob = os.path.join(tmp, "problem.npz")
@@ -142,7 +154,7 @@ def panda_problem(args, n: int) -> None:
                         ]
                     )
     print_table(
-        ["solver", "steady time", "success", "median pos error", "peer time / jaxkin"],
+        ["solver", "steady time", "success", "median pos error", "time / first jaxkin"],
         rows,
         title=f"Panda IK, {n} targets, 1 mm / 1 deg, random starts ({jax.devices()[0]})",
     )
@@ -213,21 +225,32 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--solve", choices=("unrolled", "lu", "cholesky"), help="experiment")
     parser.add_argument("--held", choices=("step", "gradient"), help="experiment")
+    parser.add_argument(
+        "--fused",
+        choices=tuple(FUSED_VARIANTS),
+        default="auto",
+        help="the fused IK kernel: by backend, on (interpreted on a CPU: slow), off, or both",
+    )
+    parser.add_argument("--block", type=int, help="experiment: items per fused-kernel program")
+    parser.add_argument("--warps", type=int, help="experiment: warps per fused-kernel program")
     args = parser.parse_args(argv)
     args.ptk_retries = [int(r) for r in args.ptk_retries.split(",")]
-    from jaxkin import _ik, _spatial
+    from jaxkin import _ik_fused, _spatial
 
     _ik._PLAN_FOR = args.plan or _ik._PLAN_FOR
     _ik._WIDE = args.wide or _ik._WIDE
     _ik._SOLVE = args.solve or _ik._SOLVE
     _ik._HELD_BY = args.held or _ik._HELD_BY
+    _ik_fused._BLOCK = args.block or _ik_fused._BLOCK
+    _ik_fused._WARPS = args.warps or _ik_fused._WARPS
     if args.unroll:
         _spatial._SCAN_UNROLL = True if args.unroll == "all" else 1
     print_environment()
     plan = _ik._PLAN_FOR or f"by backend ({jax.default_backend()})"
     print(
         f"IK plan: {plan}, wide {_ik._WIDE}; spatial scan unroll {_spatial._scan_unroll()}; "
-        f"solve {_ik._SOLVE}, held by {_ik._HELD_BY}\n"
+        f"solve {_ik._SOLVE}, held by {_ik._HELD_BY}; fused kernel {args.fused} "
+        f"(block {_ik_fused._BLOCK}, warps {_ik_fused._WARPS})\n"
     )
     for i, n in enumerate(int(float(x)) for x in args.n.split(",")):
         if i:  # the peers run once, at the first size

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _ik_fused
 from . import _validate as v
 from ._errors import JaxkinError
 from ._ik_grad import implicit_solution
@@ -174,6 +175,8 @@ class _Options:
     restarts: int
     limits: bool
     fixed_step: bool
+    #: solve in the fused kernel (`jaxkin._ik_fused`); part of the jit cache's key
+    fused: bool = False
 
 
 def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step):
@@ -190,6 +193,12 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     else:
         seeds = q0[:, None]
     size, n_seeds = seeds.shape[:2]
+    if opts.fused:  # every seed of every target an item of one kernel
+        interpret = jax.default_backend() == "cpu"  # the tests' way to run it
+        q, e, its = _ik_fused.solve(
+            opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=interpret
+        )
+        return _pick(chain, opts, q, e, its, tol_pos, tol_rot)
     groups, lanes = _plan(size, n_seeds)
     if groups > 1:
         # seeds side by side: target b becomes `groups` items, item j trying the seeds
@@ -202,8 +211,14 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     q, e, its = _queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step)
     if groups == 1:
         return q, e, its
-    # per target, the first item that converged, else the one of least cost
     q, e, its = (x.reshape((size, groups) + x.shape[1:]) for x in (q, e, its))
+    return _pick(chain, opts, q, e, its, tol_pos, tol_rot)
+
+
+def _pick(chain, opts, q, e, its, tol_pos, tol_rot):
+    """Per target, the first attempt that converged, else the one of least cost:
+    q (B, G, n), e (B, G, m), its (B, G) -> (q (B, n), e (B, m), its (B,))."""
+    size = q.shape[0]
     pos, rot = _split_errors(chain, opts.kind, e)
     ok = (pos <= tol_pos) & (rot <= tol_rot)
     cost = jnp.where(ok, -1.0, jnp.sum(e * e, -1))
@@ -387,6 +402,9 @@ _PLAN_FOR = None
 #: set tests, the LM step ("step") or the descent direction J^T e ("gradient", one solve
 #: less per iteration, slightly lower success on the CPU; bench/README.md)
 _SOLVE = "unrolled"
+#: the fused kernel (`jaxkin._ik_fused`): None by backend (on one GPU, for LM on a spatial
+#: chain), True to force it (run by Pallas' interpreter on a CPU: tests), False for XLA
+_FUSED = None
 _HELD_BY = "step"
 
 
@@ -675,6 +693,7 @@ def ik(
     if not isinstance(limits, bool | np.bool_):
         raise JaxkinError(f"limits: expected True or False, got {v.describe(limits)}")
     opts = _Options(method, kind, restarts, bool(limits), fixed_step)
+    opts = dataclasses.replace(opts, fused=_ik_fused.available(opts, chain, force=_FUSED))
 
     size = int(np.prod(batch, dtype=np.int64))
     flat_t = jnp.broadcast_to(target, batch + target.shape[target.ndim - tail :]).astype(dt)

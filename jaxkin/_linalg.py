@@ -14,26 +14,38 @@ from jax import lax
 def spd_solve(a, b):
     """Solve ``a x = b`` for symmetric positive definite ``a`` (..., m, m), ``b`` (..., m).
 
+    See `spd_solve_entries`, which this calls on the entries of ``a`` and ``b``.
+    """
+    m = a.shape[-1]
+    rows = [[a[..., i, j] for j in range(i + 1)] for i in range(m)]
+    return jnp.stack(spd_solve_entries(rows, [b[..., i] for i in range(m)]), -1)
+
+
+def spd_solve_entries(a, b):
+    """`spd_solve` on entries: ``a[i][j]`` (j <= i, the lower triangle) and ``b[i]`` are
+    arrays of one shape (or scalars); returns the list of the m entries of x.
+
     A Cholesky factorization a = L L^T written out entry by entry. It keeps the reciprocal
     square roots of the pivots, so that it has m `rsqrt`s and no division: on a GPU every
     such operation whose result several entries use ends a fused kernel, and a chain of
-    them would be a chain of kernels.
+    them would be a chain of kernels. The fused IK kernel (`jaxkin._ik_fused`) calls this
+    directly on its per-item vectors.
     """
-    m = a.shape[-1]
+    m = len(b)
     low = [[None] * m for _ in range(m)]
     inv = [None] * m  # 1 / L_jj
     for i in range(m):
         for j in range(i + 1):
-            acc = a[..., i, j]
+            acc = a[i][j]
             for k in range(j):
                 acc = acc - low[i][k] * low[j][k]
             if i == j:
-                inv[i] = lax.rsqrt(jnp.maximum(acc, jnp.finfo(a.dtype).tiny))
+                inv[i] = lax.rsqrt(jnp.maximum(acc, jnp.finfo(jnp.result_type(acc)).tiny))
             else:
                 low[i][j] = acc * inv[j]
     y = [None] * m
     for i in range(m):
-        acc = b[..., i]
+        acc = b[i]
         for k in range(i):
             acc = acc - low[i][k] * y[k]
         y[i] = acc * inv[i]
@@ -43,4 +55,4 @@ def spd_solve(a, b):
         for k in range(i + 1, m):
             acc = acc - low[k][i] * x[k]
         x[i] = acc * inv[i]
-    return jnp.stack(x, -1)
+    return x

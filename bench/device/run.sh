@@ -2,7 +2,7 @@
 # The GPU runs of issue 7, section by section, on the device machine (bench/README.md,
 # "On a GPU"). Run from the repository root there:
 #
-#     bash bench/device/run.sh goal replay fk ik2 profile     # sections, in order
+#     bash bench/device/run.sh fused replay fk profile     # sections, in order
 #
 # Needs the wheels in .whl (mujoco, mujoco-mjx and their needs, pytorch_kinematics and
 # its needs) and the Panda URDF in .gpu/panda.urdf, both carried with the call. Each
@@ -35,6 +35,11 @@ for SECTION in "$@"; do
     goal)  # the issue's IK problem, with the peer in the same run
         run goal32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 $PEER
         run goal24 $IK --n 2000,1e6 --restarts 24 --max-iters 20 --no-peers
+        ;;
+    fused)  # the fused IK kernel against the XLA loop and the peer, then its block sizes
+        run fused32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --fused both $PEER
+        run fused-b64 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --block 64 --warps 2
+        run fused-b256 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --block 256 --warps 8
         ;;
     ik2)  # variants at batch 2000: the joint scan, the LM solver, the active set's test
         A="--n 2000 --restarts 32 --max-iters 20 --no-peers"
@@ -70,4 +75,4 @@ for SECTION in "$@"; do
     esac
 done
 # the tables, short: the lines a reader needs first
-cd "$OUT" && grep -h -E "^== |jaxkin, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|static-controller|IK plan|wall .* per call|busy|^ +[0-9.]+ us" ./*.txt
+cd "$OUT" && grep -h -E "^== |jaxkin(, [a-zA-Z ]+)?, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|static-controller|IK plan|wall .* per call|busy|^ +[0-9.]+ us" ./*.txt

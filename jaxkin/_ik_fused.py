@@ -1,0 +1,315 @@
+"""Levenberg-Marquardt IK of a spatial chain as one fused GPU kernel (Pallas, Triton).
+
+Every (target, seed) pair is an item. A kernel program takes a block of items (one per
+GPU thread) and runs all their iterations in registers: forward kinematics, Jacobian,
+residual, the damped solve, the active set at the joint limits, the accept test; it
+writes only each item's answer. The XLA program of `jaxkin._ik._queue` runs the same
+iteration as about a hundred kernels per loop step, each reading and writing its
+intermediates in memory, plus a device-to-host read of the loop's condition per step;
+here a whole solve is one launch.
+
+The algorithm is `_queue`'s for an item with one seed: start at the seed (projected into
+the limits), take up to `max_iters` LM steps, stop at convergence, at a local minimum
+(damping above 1e10) or when the cost stops decreasing; the accepted point is always the
+best one seen. `_ik._solve` then picks, per target, the first seed that converged (else
+the one of least cost), as for seeds run side by side in XLA.
+
+Everything is written on lists of per-item vectors (``(block,)`` arrays), so the same
+functions run inside the kernel and, for the tests, as plain jax code on whole batches.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ._linalg import spd_solve_entries
+from ._spatial import _joint_constants
+
+#: items per kernel program (one per thread of `_WARPS` warps); read at trace time
+_BLOCK = 128
+_WARPS = 4
+
+# layout of the constants vector: per joint, the table c1, c0, c2 (27), the fixed shift
+# (3), the slide direction w (3), the axis (3), the reference (1), the limits (2)
+_TABLE, _POS, _W, _AXIS, _REF, _LO, _HI, _PER_JOINT = 0, 27, 30, 33, 36, 37, 38, 39
+#: after the joints: the end transform (rotation 9, row-major, then shift 3), then the
+#: tolerances (position, rotation) and max_iters (as a float)
+_END = 12
+
+
+def constants(chain, dt, tol_pos, tol_rot, max_iters):
+    """The chain and the solver's scalars as one (C,) vector of dtype `dt`."""
+    n = chain.dof
+    table, w = _joint_constants(chain, dt)
+    joints = jnp.concatenate(
+        [
+            table.reshape(n, 27),
+            chain.A_pos[:n].astype(dt),
+            w,
+            chain.axes.astype(dt),
+            chain.refs.astype(dt)[:, None],
+            chain.limits.astype(dt),
+        ],
+        1,
+    )
+    end = jnp.concatenate([chain.A_rot[n].astype(dt).reshape(9), chain.A_pos[n].astype(dt)])
+    scalars = jnp.stack([tol_pos, tol_rot, max_iters]).astype(dt)
+    return jnp.concatenate([joints.reshape(-1), end, scalars])
+
+
+def _compose(x, t):
+    """[R | p] x [L | l] as (rot 3x3 lists, pos 3 list) pairs."""
+    (r, p), (lr, lp) = x, t
+    rot = [[sum(r[i][k] * lr[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+    pos = [p[i] + sum(r[i][k] * lp[k] for k in range(3)) for i in range(3)]
+    return rot, pos
+
+
+def pose_jacobian(c, joints, q):
+    """The end-effector pose and geometric Jacobian from per-item joint values.
+
+    `c(i)`: entry i of `constants`; `joints`: the chain's "R"/"P" letters; `q`: n
+    vectors. Returns ((rot, pos), jac) with jac 6 rows (v, omega) of n vectors.
+    """
+    x = None
+    lines = []
+    for k, kind in enumerate(joints):
+        base = k * _PER_JOINT
+        table = [[[c(base + _TABLE + 9 * s + 3 * i + j) for j in range(3)] for i in range(3)]
+                 for s in range(3)]  # fmt: skip
+        theta = q[k] - c(base + _REF)
+        shift = [c(base + _POS + i) for i in range(3)]
+        if kind == "R":
+            sin, cos = jnp.sin(theta), jnp.cos(theta)
+            rot = [[table[0][i][j] + table[1][i][j] * cos + table[2][i][j] * sin
+                    for j in range(3)] for i in range(3)]  # fmt: skip
+        else:
+            rot = table[0]
+            shift = [shift[i] + c(base + _W + i) * theta for i in range(3)]
+        x = (rot, shift) if x is None else _compose(x, (rot, shift))
+        axis = [c(base + _AXIS + i) for i in range(3)]
+        z = [sum(x[0][i][m] * axis[m] for m in range(3)) for i in range(3)]
+        lines.append((z, x[1]))
+    end0 = len(joints) * _PER_JOINT
+    end = ([[c(end0 + 3 * i + j) for j in range(3)] for i in range(3)],
+           [c(end0 + 9 + i) for i in range(3)])  # fmt: skip
+    rot, pos = _compose(x, end)
+    jac = [[None] * len(joints) for _ in range(6)]
+    for k, (kind, (z, p)) in enumerate(zip(joints, lines, strict=True)):
+        if kind == "R":
+            d = [pos[i] - p[i] for i in range(3)]
+            lin = [z[1] * d[2] - z[2] * d[1], z[2] * d[0] - z[0] * d[2], z[0] * d[1] - z[1] * d[0]]
+            ang = z
+        else:
+            lin, ang = z, [0.0 * z[0]] * 3
+        for i in range(3):
+            jac[i][k], jac[3 + i][k] = lin[i], ang[i]
+    return (rot, pos), jac
+
+
+def so3_log(r):
+    """`jaxkin._so3.log` on entries r[i][j]: the rotation vector, 3 vectors."""
+    v = [0.5 * (r[2][1] - r[1][2]), 0.5 * (r[0][2] - r[2][0]), 0.5 * (r[1][0] - r[0][1])]
+    cos = 0.5 * (r[0][0] + r[1][1] + r[2][2] - 1.0)
+    sin2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    tiny = float(jnp.finfo(jnp.result_type(cos)).eps)
+    small = sin2 < tiny
+    sin = jnp.sqrt(jnp.where(small, 1.0, sin2))
+    factor = jnp.arctan2(sin, cos) / sin
+    near_zero = 1.0 + (1.0 - cos) / 3.0
+    # near pi: the column of (R + R^T)/2 - cos I with the largest diagonal entry
+    sym = [[0.5 * (r[i][j] + r[j][i]) - (cos if i == j else 0.0) for j in range(3)]
+           for i in range(3)]  # fmt: skip
+    d = [sym[i][i] for i in range(3)]
+    first = (d[0] >= d[1]) & (d[0] >= d[2])
+    second = ~first & (d[1] >= d[2])
+    col = [jnp.where(first, sym[i][0], jnp.where(second, sym[i][1], sym[i][2])) for i in range(3)]
+    inv = jax.lax.rsqrt(jnp.maximum(col[0] * col[0] + col[1] * col[1] + col[2] * col[2], tiny))
+    axis = [ci * inv for ci in col]
+    sign = jnp.where(axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2] < 0, -1.0, 1.0)
+    theta_pi = sign * jnp.arctan2(jnp.sqrt(jnp.maximum(sin2, tiny * tiny)), cos)
+    return [
+        jnp.where(small, jnp.where(cos > 0, v[i] * near_zero, theta_pi * axis[i]), factor * v[i])
+        for i in range(3)
+    ]
+
+
+def residual(c, joints, kind, t, q):
+    """(e, jac) as `jaxkin._ik.residual`: t is 3 position vectors, or 12 pose entries
+    (the rows [R | p] of the target, row-major)."""
+    (rot, pos), jac = pose_jacobian(c, joints, q)
+    if kind == "position":
+        return [t[i] - pos[i] for i in range(3)], jac[:3]
+    tr = [[t[4 * i + j] for j in range(3)] for i in range(3)]
+    pos_err = [t[4 * i + 3] - pos[i] for i in range(3)]
+    rel = [[sum(tr[i][k] * rot[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
+    return pos_err + so3_log(rel), jac
+
+
+def _where(mask, new, old):
+    return [jnp.where(mask, a, b) for a, b in zip(new, old, strict=True)]
+
+
+def solve_items(c, joints, kind, limits, t, q0):
+    """Solve items: `t` target vectors, `q0` seed vectors (n). Returns (q, e, iterations).
+
+    `c(i)` gives the constants (`constants`). Each item runs `_ik._queue`'s LM iteration
+    on its own seed; the loop stops when no item is active.
+    """
+    n = len(joints)
+    dt = jnp.result_type(q0[0])
+    eps = float(jnp.finfo(dt).eps)
+    lo = [c(k * _PER_JOINT + _LO) for k in range(n)]
+    hi = [c(k * _PER_JOINT + _HI) for k in range(n)]
+    end = n * _PER_JOINT + _END
+    tol_pos, tol_rot, max_iters = c(end), c(end + 1), c(end + 2).astype(jnp.int32)
+    npos = 3
+
+    def project(q):
+        return [jnp.clip(q[k], lo[k], hi[k]) for k in range(n)] if limits else q
+
+    def evaluate(q):
+        e, jac = residual(c, joints, kind, t, q)
+        return e, jac, sum(ei * ei for ei in e)
+
+    def converged(e):
+        pos = jnp.sqrt(sum(ei * ei for ei in e[:npos]))
+        ok = pos <= tol_pos
+        if kind == "pose":
+            ok = ok & (jnp.sqrt(sum(ei * ei for ei in e[npos:])) <= tol_rot)
+        return ok
+
+    def lm_step(jac, e, lam):
+        # dq = J^T (J J^T + lam s I)^-1 e, s the mean eigenvalue of J J^T (as `_queue`)
+        m = len(e)
+        a = [[sum(jac[i][k] * jac[j][k] for k in range(n)) for j in range(i + 1)]
+             for i in range(m)]  # fmt: skip
+        damp = lam * (sum(a[i][i] for i in range(m)) / m + eps)
+        for i in range(m):
+            a[i][i] = a[i][i] + damp
+        y = spd_solve_entries(a, e)
+        return [sum(jac[i][k] * y[i] for i in range(m)) for k in range(n)]
+
+    def propose(q, e, jac, lam):
+        dq = lm_step(jac, e, lam)
+        if not limits:
+            return dq
+        # the active set: joints at a limit that the step pushes outwards are held
+        held = [((q[k] <= lo[k]) & (dq[k] < 0)) | ((q[k] >= hi[k]) & (dq[k] > 0))
+                for k in range(n)]  # fmt: skip
+        free_jac = [[jnp.where(held[k], 0.0, row[k]) for k in range(n)] for row in jac]
+        free = lm_step(free_jac, e, lam)
+        return [jnp.where(held[k], 0.0, free[k]) for k in range(n)]
+
+    q = project(q0)
+    e, jac, h = evaluate(q)
+    zero = jnp.zeros_like(h, jnp.int32)
+    active = jnp.where(converged(e), 0, 1)
+    state = (q, e, jac, h, jnp.full_like(h, 1e-2), active, zero)
+
+    def body(s):
+        q, e, jac, h, lam, active, it = s
+        dq = propose(q, e, jac, lam)
+        q_try = project([q[k] + dq[k] for k in range(n)])
+        e_try, jac_try, h_try = evaluate(q_try)
+        better = h_try < h  # False for NaN
+        accept = better & (active > 0)
+        lam = jnp.where(better, jnp.maximum(lam * 0.3, 1e-9), lam * 4.0)
+        flat = better & (jnp.abs(h - h_try) <= 1e-12 * h)
+        q = _where(accept, q_try, q)
+        e = _where(accept, e_try, e)
+        jac = [_where(accept, new, old) for new, old in zip(jac_try, jac, strict=True)]
+        h = jnp.where(accept, h_try, h)
+        it = it + active
+        go = (active > 0) & ~converged(e) & ~flat & (lam <= 1e10) & (it < max_iters)
+        return q, e, jac, h, lam, jnp.where(go, 1, 0), it
+
+    def busy(s):
+        return jnp.max(s[5]) > 0
+
+    q, _, _, _, _, _, it = jax.lax.while_loop(busy, body, state)
+    # the residual returned is evaluated at the q returned: where XLA (on a CPU) splits
+    # the loop body into several kernels, it may compute a step twice, and an
+    # ill-conditioned solve (held joints, tiny damping) can round the copies apart
+    return q, residual(c, joints, kind, t, q)[0], it
+
+
+def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=False):
+    """All seeds of all targets as items of one kernel: target (B, ...), seeds (B, S, n).
+
+    Returns (q (B, S, n), e (B, S, m), iterations (B, S)).
+    """
+    from jax.experimental import pallas as pl  # only where the kernel runs
+
+    size, n_seeds, n = seeds.shape
+    dt = seeds.dtype
+    m = 3 if opts.kind == "position" else 6
+    blk = _BLOCK
+    blocks = -(-size // blk)
+    pad = blocks * blk - size
+    # component-major: the batch last, so that each row of a block is one vector
+    t = target.reshape(size, 3) if opts.kind == "position" else target[:, :3, :].reshape(size, 12)
+    t = jnp.pad(t.astype(dt).T, ((0, 0), (0, pad)), mode="edge")
+    s = jnp.pad(seeds.transpose(1, 2, 0), ((0, 0), (0, 0), (0, pad)), mode="edge")
+    s = s.reshape(n_seeds * n, blocks * blk)
+    consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
+    joints, kind, limits = chain.joints, opts.kind, opts.limits
+
+    def kernel(c_ref, t_ref, s_ref, q_ref, e_ref, it_ref):
+        c = lambda i: c_ref[i]  # noqa: E731
+        q, e, it = solve_items(
+            c, joints, kind, limits, [t_ref[i, :] for i in range(t.shape[0])],
+            [s_ref[k, :] for k in range(n)],
+        )  # fmt: skip
+        for k in range(n):
+            q_ref[k, :] = q[k]
+        for i in range(m):
+            e_ref[i, :] = e[i]
+        it_ref[0, :] = it
+
+    params = {}
+    if not interpret:
+        from jax.experimental.pallas import triton as plt
+
+        params["compiler_params"] = plt.CompilerParams(num_warps=_WARPS, num_stages=1)
+    q, e, it = pl.pallas_call(
+        kernel,
+        grid=(n_seeds, blocks),
+        in_specs=[
+            pl.BlockSpec(consts.shape, lambda j, b: (0,)),
+            pl.BlockSpec((t.shape[0], blk), lambda j, b: (0, b)),
+            pl.BlockSpec((n, blk), lambda j, b: (j, b)),
+        ],
+        out_specs=[
+            pl.BlockSpec((n, blk), lambda j, b: (j, b)),
+            pl.BlockSpec((m, blk), lambda j, b: (j, b)),
+            pl.BlockSpec((1, blk), lambda j, b: (j, b)),
+        ],
+        out_shape=[
+            jax.ShapeDtypeStruct((n_seeds * n, blocks * blk), dt),
+            jax.ShapeDtypeStruct((n_seeds * m, blocks * blk), dt),
+            jax.ShapeDtypeStruct((n_seeds, blocks * blk), jnp.int32),
+        ],
+        interpret=interpret,
+        **params,
+    )(consts, t, s)
+    q = q.reshape(n_seeds, n, -1)[:, :, :size].transpose(2, 0, 1)
+    e = e.reshape(n_seeds, m, -1)[:, :, :size].transpose(2, 0, 1)
+    return q, e, it[:, :size].T
+
+
+def available(opts, chain, force=None) -> bool:
+    """Whether the fused kernel serves this solve: LM on a spatial chain, on one GPU
+    (`force`: True anywhere it applies, False never, None by the backend)."""
+    if opts.method != "lm" or chain.planar or opts.fixed_step or force is False:
+        return False
+    return bool(force) or (jax.default_backend() == "gpu" and jax.device_count() == 1 and _triton())
+
+
+def _triton() -> bool:
+    try:
+        from jax.experimental.pallas import triton  # noqa: F401
+    except ImportError:  # pragma: no cover - a jax without Pallas' GPU backend
+        return False
+    return True

@@ -1,0 +1,228 @@
+"""The fused IK kernel (`jaxkin._ik_fused`), on the CPU.
+
+Its pieces run here as plain jax on whole batches (the kernel's body is ordinary jax
+code on per-item vectors) and are checked against other methods: the pose and Jacobian
+against `jk.end_effector` / `jk.jacobian` (themselves checked against C MuJoCo in
+test_spatial.py), the rotation log against SciPy, the solver's answers against MuJoCo's
+fk of them and against the XLA solver seed by seed. The whole kernel runs once through
+Pallas' interpreter (`jk.ik` with the kernel forced), and is lowered to Triton for a GPU
+(`jax.export` for CUDA needs no GPU), so a kernel that the GPU backend cannot take
+fails here, not only on the device machine.
+"""
+
+from __future__ import annotations
+
+import os
+import sysconfig
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import jaxkin as jk
+from jaxkin import _ik, _ik_fused
+
+ARM5 = os.path.join(os.path.dirname(__file__), "models", "arm5.xml")  # R R P R R, a site
+PANDA = os.path.join(
+    sysconfig.get_paths()["purelib"],
+    "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf",
+)
+TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def arm5():
+    return jk.load(ARM5, ee="tool")
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return jk.load(PANDA, ee="panda_link8")
+
+
+def _box(chain):
+    lim = np.asarray(chain.limits, np.float64)
+    return np.where(np.isfinite(lim[:, 0]), lim[:, 0], -3.0), np.where(
+        np.isfinite(lim[:, 1]), lim[:, 1], 3.0
+    )
+
+
+def _consts(chain, max_iters=50):
+    c = _ik_fused.constants(chain, jnp.float64, jnp.float64(TOL), jnp.float64(TOL), max_iters)
+    return lambda i: c[i]
+
+
+def _columns(x):
+    return [jnp.asarray(x[:, k]) for k in range(x.shape[1])]
+
+
+def _target_entries(poses, kind):
+    if kind == "position":
+        return _columns(poses[:, :3, 3])
+    return [jnp.asarray(poses[:, i, j]) for i in range(3) for j in range(4)]
+
+
+@pytest.mark.parametrize("name", ["arm5", "panda"])
+def test_pose_and_jacobian(request, name):
+    chain = request.getfixturevalue(name)
+    q = np.random.default_rng(1).uniform(*_box(chain), (40, chain.dof))
+
+    @jax.jit
+    def both(q):
+        (rot, pos), jac = _ik_fused.pose_jacobian(_consts(chain), chain.joints, _columns(q))
+        return (
+            jnp.stack([jnp.stack(r, -1) for r in rot], -2),
+            jnp.stack(pos, -1),
+            jnp.stack([jnp.stack(r, -1) for r in jac], -2),
+        )
+
+    rot, pos, jac = both(q)
+    pose = np.asarray(jk.end_effector(chain, q))
+    np.testing.assert_allclose(rot, pose[:, :3, :3], atol=1e-14)
+    np.testing.assert_allclose(pos, pose[:, :3, 3], atol=1e-14)
+    np.testing.assert_allclose(jac, jk.jacobian(chain, q, method="autodiff"), atol=1e-13)
+
+
+def test_so3_log_against_scipy():
+    rng = np.random.default_rng(2)
+    vecs = Rotation.random(200, random_state=3).as_rotvec()
+    axes = rng.normal(size=(60, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    # near 0, near pi (from both sides), exactly pi about the axes, and the identity
+    angles = np.concatenate(
+        [np.full(20, 1e-9), np.pi - np.logspace(-9, -3, 20), np.full(20, np.pi)]
+    )
+    vecs = np.concatenate([vecs, axes * angles[:, None], np.zeros((1, 3))])
+    mats = Rotation.from_rotvec(vecs).as_matrix()
+    entries = lambda r: [[r[:, i, j] for j in range(3)] for i in range(3)]  # noqa: E731
+    got = jax.jit(lambda r: jnp.stack(_ik_fused.so3_log(entries(r)), -1))(mats)
+    got = np.array(got)  # a writable copy (SciPy's from_rotvec wants one)
+    # the same rotation (a rotation by pi has two vectors, +-u pi)
+    np.testing.assert_allclose(Rotation.from_rotvec(got).as_matrix(), mats, atol=1e-7)
+    angle = np.linalg.norm(vecs, axis=-1)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=-1), angle, atol=1e-7)
+    generic = angle < np.pi - 1e-3
+    np.testing.assert_allclose(got[generic], vecs[generic], atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def solved(arm5):
+    """arm5 pose targets from random configurations, solved from random seeds in limits
+    by `solve_items` as plain jax, and by the XLA solver (one seed per target)."""
+    rng = np.random.default_rng(4)
+    lo, hi = _box(arm5)
+    q_star = rng.uniform(lo, hi, (48, arm5.dof))
+    q0 = rng.uniform(lo, hi, (48, arm5.dof))
+    poses = np.array(jk.end_effector(arm5, q_star))
+    poses[-1, 0, 3] += 5.0  # out of reach
+    q, e, its = jax.jit(
+        lambda t, q0: _ik_fused.solve_items(
+            _consts(arm5), arm5.joints, "pose", True, _target_entries(t, "pose"), _columns(q0)
+        )
+    )(poses, q0)
+    xla = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50)
+    return poses, q0, np.stack(q, -1), np.stack(e, -1), np.asarray(its), xla
+
+
+def test_solve_items_answers(arm5, solved):
+    poses, _, q, e, its, _ = solved
+    model = mujoco.MjModel.from_xml_path(ARM5)
+    data = mujoco.MjData(model)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tool")
+    lo, hi = np.asarray(arm5.limits).T
+    assert np.all((q >= lo) & (q <= hi))
+    errs = []
+    for qi, pose in zip(q, poses, strict=True):
+        data.qpos[:] = qi  # arm5's joints are its whole qpos, in order
+        mujoco.mj_kinematics(model, data)
+        rel = pose[:3, :3] @ data.site_xmat[site].reshape(3, 3).T
+        pos = np.linalg.norm(pose[:3, 3] - data.site_xpos[site])
+        errs.append((pos, Rotation.from_matrix(rel).magnitude()))
+    errs = np.array(errs)
+    # the residual returned is the answer's (by jaxkin's residual, tested elsewhere)
+    ref, _ = _ik.residual(arm5, "pose", jnp.asarray(poses), jnp.asarray(q))
+    np.testing.assert_allclose(e, ref, atol=1e-12)
+    # MuJoCo's fk of the answers agrees with it (to the model's rounding, ~1e-7 relative)
+    np.testing.assert_allclose(np.linalg.norm(e[:, :3], axis=-1), errs[:, 0], rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(e[:, 3:], axis=-1), errs[:, 1], rtol=1e-5, atol=1e-9)
+    solved_ = np.all(errs <= 1e-6, -1)
+    assert solved_.mean() > 0.25 and not solved_[-1]  # one random seed each
+    assert np.all(its >= 0) and np.all(its <= 50)
+
+
+def test_solve_items_is_the_xla_iteration(solved):
+    """One seed per target: the same algorithm as `_ik._queue`, so the same answers where
+    the solve converges (elsewhere an ill-conditioned step amplifies rounding apart)."""
+    _, _, q, e, its, xla = solved
+    ok = np.asarray(xla.success)
+    assert ok.mean() > 0.25
+    np.testing.assert_array_equal(np.max(np.abs(e), -1) <= TOL, ok)
+    np.testing.assert_allclose(q[ok], np.asarray(xla.q)[ok], atol=1e-9)
+    np.testing.assert_array_equal(its[ok], np.asarray(xla.iterations)[ok])
+
+
+@pytest.fixture
+def forced(monkeypatch):
+    monkeypatch.setattr(_ik, "_FUSED", True)
+
+
+def test_ik_through_the_kernel(arm5, forced):
+    """`jk.ik` through Pallas (interpreted here): seeds as items, the best one picked."""
+    rng = np.random.default_rng(5)
+    lo, hi = _box(arm5)
+    # 130 targets: two blocks of 128 items, the second padded
+    poses = np.array(jk.end_effector(arm5, rng.uniform(lo, hi, (130, arm5.dof))))
+    poses[0, 2, 3] = np.nan
+    poses[1, 0, 3] += 5.0
+    target = poses[:, :3, 3]
+    res = jk.ik(arm5, target, restarts=3, max_iters=30)
+    q = np.asarray(res.q)
+    assert res.q.shape == (130, arm5.dof)
+    assert np.all(np.isfinite(q)) and np.all(within(arm5, q))
+    tip = np.asarray(jk.end_effector(arm5, q))[:, :3, 3]
+    err = np.linalg.norm(tip - target, axis=-1)
+    ok = np.asarray(res.success)
+    assert not ok[0] and not ok[1]
+    assert ok[2:].mean() > 0.95
+    np.testing.assert_array_less(err[ok], 1e-6 * (1 + 1e-6))  # the float64 default tolerance
+    np.testing.assert_allclose(np.asarray(res.pos_error)[1:], err[1:], rtol=1e-9, atol=1e-12)
+    # restarts: seeds beyond q0 were used (iterations of all seeds together)
+    assert np.asarray(res.iterations)[2:].max() > 30
+
+
+def within(chain, q):
+    lo, hi = np.asarray(chain.limits).T
+    return np.all((q >= lo) & (q <= hi), -1)
+
+
+@pytest.mark.parametrize(
+    "kind, dtype", [("pose", jnp.float32), ("position", jnp.float32), ("pose", jnp.float64)]
+)
+def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype):
+    """The kernel lowers for CUDA (Pallas' Triton lowering runs on any machine)."""
+    opts = _ik._Options("lm", kind, 3, True, False, True)
+    shape = (5, 4, 4) if kind == "pose" else (5, 3)
+
+    def f(chain, target, seeds):
+        return _ik_fused.solve(opts, chain, target, seeds, dtype(1e-3), dtype(1e-3), jnp.int32(20))
+
+    exp = jax.export.export(
+        jax.jit(f),
+        platforms=["cuda"],
+        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")],
+    )(arm5, jnp.zeros(shape, dtype), jnp.zeros((5, 4, arm5.dof), dtype))
+    assert "__gpu$xla.gpu.triton" in exp.mlir_module()
+
+
+def test_used_only_where_it_applies(arm5, monkeypatch):
+    lm = _ik._Options("lm", "pose", 0, True, False)
+    assert not _ik_fused.available(lm, arm5)  # on a CPU: the XLA solver
+    assert _ik_fused.available(lm, arm5, force=True)
+    assert not _ik_fused.available(lm, jk.planar([1.0, 1.0]), force=True)
+    gd = _ik._Options("gd", "pose", 0, True, False)
+    assert not _ik_fused.available(gd, arm5, force=True)
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert _ik_fused.available(lm, arm5) == (jax.device_count() == 1)
