@@ -6,7 +6,9 @@ seed when an attempt stalls, and to the next target when its target is done (sol
 or out of seeds), so restarts cost only the targets that need them and a batch costs
 about its total work. `_plan` sizes the queue per backend: on a CPU the seeds of a
 target run one after another; on an accelerator a small batch runs them side by side.
-With several devices each runs its own queue over its block of the batch. Derivatives
+With several devices each runs its own queue over its block of the batch. On one GPU,
+LM on a spatial chain runs instead in a fused kernel (`jaxkin._ik_fused`): every seed of
+every target an item, each solved in registers, one launch for the batch. Derivatives
 of the answers come from the solved condition (`jaxkin._ik_grad`), never from the loop.
 """
 
