@@ -151,11 +151,12 @@ def _where(mask, new, old):
     return [jnp.where(mask, a, b) for a, b in zip(new, old, strict=True)]
 
 
-def solve_items(c, joints, kind, limits, t, q0):
+def solve_items(c, joints, kind, limits, t, q0, recheck=True):
     """Solve items: `t` target vectors, `q0` seed vectors (n). Returns (q, e, iterations).
 
     `c(i)` gives the constants (`constants`). Each item runs `_ik._queue`'s LM iteration
-    on its own seed; the loop stops when no item is active.
+    on its own seed; the loop stops when no item is active. `recheck`: evaluate the
+    residual again at the answer (see below; not needed inside one GPU kernel).
     """
     n = len(joints)
     dt = jnp.result_type(q0[0])
@@ -202,37 +203,42 @@ def solve_items(c, joints, kind, limits, t, q0):
         free = lm_step(free_jac, e, lam)
         return [jnp.where(held[k], 0.0, free[k]) for k in range(n)]
 
-    q = project(q0)
-    e, jac, h = evaluate(q)
-    zero = jnp.zeros_like(h, jnp.int32)
-    active = jnp.where(converged(e), 0, 1)
-    state = (q, e, jac, h, jnp.full_like(h, 1e-2), active, zero)
+    # the items start unevaluated and evaluate their seeds in the loop's first step, so
+    # the kinematics appear once in the kernel (its compile time grows with its size)
+    zeros = jnp.zeros_like(q0[0])
+    e = [zeros] * (3 if kind == "position" else 6)
+    one = jnp.ones_like(zeros, jnp.int32)
+    state = (q0, e, [[zeros] * n for _ in e], zeros + jnp.inf, zeros + 1e-2, one, one, 0 * one)
 
     def body(s):
-        q, e, jac, h, lam, active, it = s
+        q, e, jac, h, lam, fresh, active, it = s
+        fresh, active = fresh > 0, active > 0
         dq = propose(q, e, jac, lam)
-        q_try = project([q[k] + dq[k] for k in range(n)])
+        q_try = project([jnp.where(fresh, q[k], q[k] + dq[k]) for k in range(n)])
         e_try, jac_try, h_try = evaluate(q_try)
         better = h_try < h  # False for NaN
-        accept = better & (active > 0)
-        lam = jnp.where(better, jnp.maximum(lam * 0.3, 1e-9), lam * 4.0)
-        flat = better & (jnp.abs(h - h_try) <= 1e-12 * h)
+        accept = (better | fresh) & active
+        lam = jnp.where(fresh, 1e-2, jnp.where(better, jnp.maximum(lam * 0.3, 1e-9), lam * 4.0))
+        flat = better & ~fresh & (jnp.abs(h - h_try) <= 1e-12 * h)
         q = _where(accept, q_try, q)
         e = _where(accept, e_try, e)
         jac = [_where(accept, new, old) for new, old in zip(jac_try, jac, strict=True)]
         h = jnp.where(accept, h_try, h)
-        it = it + active
-        go = (active > 0) & ~converged(e) & ~flat & (lam <= 1e10) & (it < max_iters)
-        return q, e, jac, h, lam, jnp.where(go, 1, 0), it
+        it = it + (active & ~fresh).astype(jnp.int32)
+        go = active & ~converged(e) & ~flat & (lam <= 1e10) & (it < max_iters)
+        return q, e, jac, h, lam, 0 * it, go.astype(jnp.int32), it
 
     def busy(s):
-        return jnp.max(s[5]) > 0
+        return jnp.max(s[6]) > 0
 
-    q, _, _, _, _, _, it = jax.lax.while_loop(busy, body, state)
-    # the residual returned is evaluated at the q returned: where XLA (on a CPU) splits
-    # the loop body into several kernels, it may compute a step twice, and an
-    # ill-conditioned solve (held joints, tiny damping) can round the copies apart
-    return q, residual(c, joints, kind, t, q)[0], it
+    q, e, _, _, _, _, _, it = jax.lax.while_loop(busy, body, state)
+    if recheck:
+        # where XLA (on a CPU) splits the loop body into several kernels, it may compute a
+        # step twice, and an ill-conditioned solve (held joints, tiny damping) can round
+        # the copies apart: the residual returned is then evaluated again at the q
+        # returned. One kernel computes each value once and needs no second look.
+        e = residual(c, joints, kind, t, q)[0]
+    return q, e, it
 
 
 def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=False):
@@ -260,7 +266,7 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
         c = lambda i: c_ref[i]  # noqa: E731
         q, e, it = solve_items(
             c, joints, kind, limits, [t_ref[i, :] for i in range(t.shape[0])],
-            [s_ref[k, :] for k in range(n)],
+            [s_ref[k, :] for k in range(n)], recheck=interpret,
         )  # fmt: skip
         for k in range(n):
             q_ref[k, :] = q[k]

@@ -36,8 +36,10 @@ for SECTION in "$@"; do
         run goal32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 $PEER
         run goal24 $IK --n 2000,1e6 --restarts 24 --max-iters 20 --no-peers
         ;;
-    fused)  # the fused IK kernel against the XLA loop and the peer, then its block sizes
+    fused)  # the fused IK kernel against the XLA loop and the peer
         run fused32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --fused both $PEER
+        ;;
+    blocks)  # the fused kernel's block sizes (128 items of 4 warps is the default)
         run fused-b64 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --block 64 --warps 2
         run fused-b256 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --block 256 --warps 8
         ;;
