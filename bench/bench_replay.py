@@ -42,7 +42,6 @@ from _common import (  # noqa: E402
 )
 
 import jaxkin as jk  # noqa: E402
-from jaxkin.sim import _replay  # noqa: E402
 from jaxkin.sim._model import arm_model, import_mjx  # noqa: E402
 
 RATE_HZ = 100.0
@@ -80,11 +79,6 @@ def bare_loop(mjx, kp, kd):
 def main() -> None:
     parser = arg_parser(__doc__.splitlines()[0], sizes=(1, 256, 1024))
     parser.add_argument("--controller", default="position", help="replay's controller")
-    parser.add_argument(
-        "--static",
-        action="store_true",
-        help="experiment: also time replay with one kernel per controller (no branch per tick)",
-    )
     args = parser.parse_args()
     print_environment()
     mjx = import_mjx()
@@ -106,31 +100,13 @@ def main() -> None:
         def replay(traj=traj):
             return jk.sim.replay(arm, traj, controller=args.controller, substeps=SUBSTEPS).q
 
-        def replay_static(replay=replay):
-            _replay._STATIC_CONTROLLER = True
-            try:
-                return replay()
-            finally:
-                _replay._STATIC_CONTROLLER = False
-
         start = time.perf_counter()
         jax.block_until_ready(replay())
         first = time.perf_counter() - start
         bare, bare_compile = compile_jit(bare_loop(mjx, kp, kd), mx, d0, q_cmd, qd_cmd)
         calls = {"replay": replay, "bare": lambda b=bare, q=q_cmd, qd=qd_cmd: b(mx, d0, q, qd)}
-        if args.static:
-            jax.block_until_ready(replay_static())
-            calls["static"] = replay_static
         times = time_interleaved(calls, runs=args.runs, budget_s=60.0)
         rep, base = times["replay"], times["bare"]
-        if args.static:
-            st = times["static"]
-            print(
-                f"batch {batch}: static-controller replay best {fmt_seconds(st.best_s)}, "
-                f"ratio to bare {st.best_s / base.best_s:.2f} (traced flags: "
-                f"{rep.best_s / base.best_s:.2f})",
-                flush=True,
-            )
         rows.append(
             [
                 batch,

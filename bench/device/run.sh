@@ -63,13 +63,13 @@ for SECTION in "$@"; do
         ;;
     short)  # the shortest useful call: the IK goal with the peer, replay at both ends, fk
         run goal32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 $PEER
-        run replay python3 bench_replay.py --sizes 1024,65536 --runs 3 --static
+        run replay python3 bench_replay.py --sizes 1024,65536 --runs 3
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
         run ik2-lu $IK --n 2000 --restarts 32 --max-iters 20 --no-peers --solve lu
         run ik2-grad $IK --n 2000 --restarts 32 --max-iters 20 --no-peers --held gradient
         ;;
     replay)
-        run replay python3 bench_replay.py --sizes 1024,8192,65536 --runs 5 --static
+        run replay python3 bench_replay.py --sizes 1024,8192,65536 --runs 5
         ;;
     *)
         echo "unknown section $SECTION"
@@ -77,4 +77,4 @@ for SECTION in "$@"; do
     esac
 done
 # the tables, short: the lines a reader needs first
-cd "$OUT" && grep -h -E "^== |jaxkin(, [a-zA-Z ]+)?, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|static-controller|IK plan|wall .* per call|busy|^ +[0-9.]+ us" ./*.txt
+cd "$OUT" && grep -h -E "^== |jaxkin(, [a-zA-Z ]+)?, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|IK plan|wall .* per call|busy|^ +[0-9.]+ us" ./*.txt

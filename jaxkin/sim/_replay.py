@@ -107,10 +107,7 @@ def replay(
     servo = controller == "position"
     closed = controller == "computed_torque"
     use_model = closed or (controller == "torque" and tau_in is None)
-    static = _STATIC_CONTROLLER
-    kernel = _kernel_static if static else _kernel
-    flag_values = (servo, use_model, closed)
-    rep = kernel(
+    rep = _kernel(
         mx,
         d0,
         chain,
@@ -121,7 +118,7 @@ def replay(
         jnp.zeros_like(q_cmd) if tau_in is None else tau_in.astype(q_cmd.dtype),
         limit.astype(dt),
         np.asarray(ctl.bandwidth(1.0 / tick_s), dt),
-        flag_values if static else np.array(flag_values),
+        np.array((servo, use_model, closed)),
         substeps=int(substeps),
         qadr=qadr,
         dadr=dadr,
@@ -186,9 +183,9 @@ def _simulator(chain, gravity: bool, timestep: float):
 
 # All three controllers share one compiled kernel, chosen by traced flags (unbatched, so
 # `lax.cond` stays a branch under vmap): an MJX step takes many seconds to compile on a
-# CPU, and a session that compares controllers should pay for it once.
-#: experiment: one kernel per controller (static flags, no branch per tick)
-_STATIC_CONTROLLER = False
+# CPU, and a session that compares controllers should pay for it once. (One kernel per
+# controller, static flags and no branch per tick, was 1-2 % faster on an H100 and
+# compiled 12 s longer per controller on a CPU; bench/README.md, "On a GPU", run 3.)
 
 
 def _kernel_fn(
@@ -224,7 +221,6 @@ def _kernel_fn(
 
 
 _kernel = jax.jit(_kernel_fn, static_argnames=("substeps", "qadr", "dadr"))
-_kernel_static = jax.jit(_kernel_fn, static_argnames=("substeps", "qadr", "dadr", "flags"))
 
 
 def _replay_one(
