@@ -29,6 +29,9 @@ from ._spatial import _joint_constants
 #: items per kernel program (one per thread of `_WARPS` warps); read at trace time
 _BLOCK = 128
 _WARPS = 4
+#: experiment (as `jaxkin._ik._HELD_BY`): what the active set tests, the LM step or the
+#: gradient (one solve less per iteration: a smaller kernel that compiles sooner)
+_HELD_BY = "step"
 
 # layout of the constants vector: per joint, the table c1, c0, c2 (27), the fixed shift
 # (3), the slide direction w (3), the axis (3), the reference (1), the limits (2)
@@ -193,9 +196,12 @@ def solve_items(c, joints, kind, limits, t, q0, recheck=True):
         return [sum(jac[i][k] * y[i] for i in range(m)) for k in range(n)]
 
     def propose(q, e, jac, lam):
-        dq = lm_step(jac, e, lam)
         if not limits:
-            return dq
+            return lm_step(jac, e, lam)
+        if _HELD_BY == "gradient":  # the descent direction J^T e: one solve less
+            dq = [sum(jac[i][k] * e[i] for i in range(len(e))) for k in range(n)]
+        else:
+            dq = lm_step(jac, e, lam)
         # the active set: joints at a limit that the step pushes outwards are held
         held = [((q[k] <= lo[k]) & (dq[k] < 0)) | ((q[k] >= hi[k]) & (dq[k] > 0))
                 for k in range(n)]  # fmt: skip
@@ -263,7 +269,8 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
     joints, kind, limits = chain.joints, opts.kind, opts.limits
 
     def kernel(c_ref, t_ref, s_ref, q_ref, e_ref, it_ref):
-        c = lambda i: c_ref[i]  # noqa: E731
+        values = [c_ref[i] for i in range(consts.shape[0])]  # loaded once, not per step
+        c = values.__getitem__
         q, e, it = solve_items(
             c, joints, kind, limits, [t_ref[i, :] for i in range(t.shape[0])],
             [s_ref[k, :] for k in range(n)], recheck=interpret,

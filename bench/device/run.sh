@@ -39,6 +39,9 @@ for SECTION in "$@"; do
     fused)  # the fused IK kernel against the XLA loop and the peer
         run fused32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --fused both $PEER
         ;;
+    fused2)  # the fused kernel's compile time and speed, with the active set on the gradient
+        run fused-grad $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --held gradient
+        ;;
     blocks)  # the fused kernel's block sizes (128 items of 4 warps is the default)
         run fused-b64 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --block 64 --warps 2
         run fused-b256 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --block 256 --warps 8
