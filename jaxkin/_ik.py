@@ -634,6 +634,13 @@ def ik(
       count a solution outside them as a failure.
     - `chunk_size`: solve C targets at a time (bounded memory, same results).
 
+    **On a GPU:** LM on a spatial chain runs as one fused kernel (`jaxkin._ik_fused`):
+    every seed of every target is solved side by side and the first converged seed (in
+    the order q0, then the random seeds) is kept, so `iterations` counts all seeds. The
+    answers meet the same tolerances as on a CPU but may be another seed's. The kernel
+    compiles in about a minute the first time; JAX's persistent compilation cache
+    (`jax.config.update("jax_compilation_cache_dir", path)`) keeps it for later runs.
+
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
     `pos_error` (m), `rot_error` (rad) and `iterations`. An unreachable target gives the
     closest configuration found with `success=False`; a NaN or inf target gives

@@ -313,11 +313,24 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
 
 
 def available(opts, chain, force=None) -> bool:
-    """Whether the fused kernel serves this solve: LM on a spatial chain, on one GPU
-    (`force`: True anywhere it applies, False never, None by the backend)."""
+    """Whether the fused kernel serves this solve: LM on a spatial chain, on one NVIDIA
+    GPU that Pallas' Triton backend supports (compute capability 8.0, Ampere, or newer).
+    `force`: True anywhere it applies, False never, None by the device."""
     if opts.method != "lm" or chain.planar or opts.fixed_step or force is False:
         return False
-    return bool(force) or (jax.default_backend() == "gpu" and jax.device_count() == 1 and _triton())
+    if force:
+        return True
+    if jax.default_backend() != "gpu" or jax.device_count() != 1:
+        return False
+    return _capability() >= 8.0 and _triton()
+
+
+def _capability() -> float:
+    """The CUDA compute capability of the first device (0 where it has none: ROCm, CPU)."""
+    try:
+        return float(jax.devices()[0].compute_capability)
+    except (AttributeError, TypeError, ValueError):
+        return 0.0
 
 
 def _triton() -> bool:

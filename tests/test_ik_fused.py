@@ -225,4 +225,7 @@ def test_used_only_where_it_applies(arm5, monkeypatch):
     gd = _ik._Options("gd", "pose", 0, True, False)
     assert not _ik_fused.available(gd, arm5, force=True)
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    assert _ik_fused.available(lm, arm5) == (jax.device_count() == 1)
+    assert not _ik_fused.available(lm, arm5)  # a device without a CUDA capability
+    for capability, used in [(7.5, False), (8.0, True), (9.0, True)]:
+        monkeypatch.setattr(_ik_fused, "_capability", lambda c=capability: c)
+        assert _ik_fused.available(lm, arm5) == (used and jax.device_count() == 1)
