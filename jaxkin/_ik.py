@@ -404,10 +404,10 @@ _PLAN_FOR = None
 #: set tests, the LM step ("step") or the descent direction J^T e ("gradient", one solve
 #: less per iteration, slightly lower success on the CPU; bench/README.md)
 _SOLVE = "unrolled"
+_HELD_BY = "step"
 #: the fused kernel (`jaxkin._ik_fused`): None by backend (on one GPU, for LM on a spatial
 #: chain), True to force it (run by Pallas' interpreter on a CPU: tests), False for XLA
 _FUSED = None
-_HELD_BY = "step"
 
 
 def _cho_solve(a, b):
