@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ._linalg import spd_solve_entries
 from ._spatial import _joint_constants
@@ -259,7 +258,7 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
     dt = seeds.dtype
     m = 3 if opts.kind == "position" else 6
     blk = _BLOCK
-    blocks = _bucket(-(-size // blk))
+    blocks = -(-size // blk)
     pad = blocks * blk - size
     # component-major: the batch last, so that each row of a block is one vector
     t = target.reshape(size, 3) if opts.kind == "position" else target[:, :3, :].reshape(size, 12)
@@ -311,21 +310,6 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
     q = q.reshape(n_seeds, n, -1)[:, :, :size].transpose(2, 0, 1)
     e = e.reshape(n_seeds, m, -1)[:, :, :size].transpose(2, 0, 1)
     return q, e, it[:, :size].T
-
-
-def _bucket(blocks: int) -> int:
-    """The least of 1, 2, 3, 4 and then round(2^(k/4)) (k = 9, 10, ...) that is >= blocks.
-
-    The array shapes are constants of the Triton program, and it takes about a minute
-    to compile: padding the batch up to these sizes (at most 20 % more items) makes a
-    session with many batch sizes compile a few kernels, not one per size.
-    """
-    if blocks <= 4:
-        return max(blocks, 1)
-    k = int(np.ceil(4 * np.log2(blocks) - 1e-9))
-    while round(2 ** (k / 4)) < blocks:  # rounding: make sure of the bound
-        k += 1
-    return round(2 ** (k / 4))
 
 
 def available(opts, chain, force=None) -> bool:

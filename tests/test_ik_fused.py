@@ -229,12 +229,3 @@ def test_used_only_where_it_applies(arm5, monkeypatch):
     for capability, used in [(7.5, False), (8.0, True), (9.0, True)]:
         monkeypatch.setattr(_ik_fused, "_capability", lambda c=capability: c)
         assert _ik_fused.available(lm, arm5) == (used and jax.device_count() == 1)
-
-
-def test_batch_buckets():
-    """Batches are padded to a few sizes (each size is a Triton compile of its own)."""
-    blocks = np.arange(1, 20001)
-    got = np.array([_ik_fused._bucket(int(b)) for b in blocks])
-    assert np.all(got >= blocks) and np.all(got <= np.maximum(1.2 * blocks, blocks))
-    assert len(set(got)) <= 4 + 4 * np.log2(20000)
-    assert _ik_fused._bucket(16) == 16  # batch 2000 in blocks of 128: no padding
