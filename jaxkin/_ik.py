@@ -638,8 +638,7 @@ def ik(
     every seed of every target is solved side by side and the first converged seed (in
     the order q0, then the random seeds) is kept, so `iterations` counts all seeds. The
     answers meet the same tolerances as on a CPU but may be another seed's. The kernel
-    compiles in about a minute for each batch shape (a fixed `chunk_size` keeps one
-    shape); JAX's persistent compilation cache
+    compiles in about a minute for each batch shape; JAX's persistent compilation cache
     (`jax.config.update("jax_compilation_cache_dir", path)`) keeps it for later runs.
 
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
