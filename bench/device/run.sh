@@ -43,6 +43,9 @@ for SECTION in "$@"; do
     fused-small)  # the same at batch 2000 only (a short call)
         run fused32-2000 $IK --n 2000 --restarts 32 --max-iters 20 --fused both $PEER
         ;;
+    fused-compile)  # the fused kernel alone at batch 2000: its compile time (the shortest call)
+        run fused-2000 $IK --n 2000 --restarts 32 --max-iters 20 --fused on --no-peers
+        ;;
     fused2)  # the fused kernel's compile time and speed, with the active set on the gradient
         run fused-grad $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --held gradient
         ;;
