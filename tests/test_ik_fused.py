@@ -229,3 +229,24 @@ def test_used_only_where_it_applies(arm5, monkeypatch):
     for capability, used in [(7.5, False), (8.0, True), (9.0, True)]:
         monkeypatch.setattr(_ik_fused, "_capability", lambda c=capability: c)
         assert _ik_fused.available(lm, arm5) == (used and jax.device_count() == 1)
+
+
+def test_vmap_and_grad_through_the_kernel(arm5, monkeypatch):
+    """Under jax.vmap the kernel gives the batch's answers; jax.grad differentiates the
+    solution implicitly, as the XLA solver's (the kernel itself is never differentiated)."""
+    q_star = np.random.default_rng(6).uniform(-1, 1, (6, 5)) * [1, 1, 0.05, 1, 1]
+    t = np.asarray(jk.end_effector(arm5, q_star))[:, :3, 3]
+
+    def solve(x):
+        return jk.ik(arm5, x, restarts=2, max_iters=30)
+
+    def grad():
+        return np.asarray(jax.grad(lambda x: solve(x).q.sum())(t[0]))
+
+    monkeypatch.setattr(_ik, "_FUSED", True)
+    batch, mapped = solve(t), jax.vmap(solve)(t)
+    assert np.all(np.asarray(batch.success))
+    np.testing.assert_array_equal(np.asarray(mapped.q), np.asarray(batch.q))
+    fused = grad()
+    monkeypatch.setattr(_ik, "_FUSED", False)
+    np.testing.assert_allclose(fused, grad(), rtol=1e-9, atol=1e-12)
