@@ -640,6 +640,8 @@ def ik(
     answers meet the same tolerances as on a CPU but may be another seed's. The kernel
     compiles in about a minute for each batch shape; JAX's persistent compilation cache
     (`jax.config.update("jax_compilation_cache_dir", path)`) keeps it for later runs.
+    The environment variable ``JAXKIN_IK_KERNEL=xla`` turns it off (the XLA solver:
+    compiles in seconds, runs 3.5 to 13x slower on an H100; bench/README.md).
 
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
     `pos_error` (m), `rot_error` (rad) and `iterations`. An unreachable target gives the

@@ -20,9 +20,12 @@ functions run inside the kernel and, for the tests, as plain jax code on whole b
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 
+from ._errors import JaxkinError
 from ._linalg import spd_solve_entries
 from ._spatial import _joint_constants
 
@@ -315,11 +318,18 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
 def available(opts, chain, force=None) -> bool:
     """Whether the fused kernel serves this solve: LM on a spatial chain, on one NVIDIA
     GPU that Pallas' Triton backend supports (compute capability 8.0, Ampere, or newer).
-    `force`: True anywhere it applies, False never, None by the device."""
+    `force`: True anywhere it applies, False never, None by the device and by the
+    environment variable ``JAXKIN_IK_KERNEL`` (``"xla"``: never; unset or ``"auto"``:
+    by the device)."""
     if opts.method != "lm" or chain.planar or opts.fixed_step or force is False:
         return False
     if force:
         return True
+    choice = os.environ.get("JAXKIN_IK_KERNEL", "auto").strip().lower()
+    if choice not in ("auto", "xla"):
+        raise JaxkinError(f'JAXKIN_IK_KERNEL: expected "auto" or "xla", got {choice!r}')
+    if choice == "xla":
+        return False
     if jax.default_backend() != "gpu" or jax.device_count() != 1:
         return False
     return _capability() >= 8.0 and _triton()

@@ -229,6 +229,11 @@ def test_used_only_where_it_applies(arm5, monkeypatch):
     for capability, used in [(7.5, False), (8.0, True), (9.0, True)]:
         monkeypatch.setattr(_ik_fused, "_capability", lambda c=capability: c)
         assert _ik_fused.available(lm, arm5) == (used and jax.device_count() == 1)
+    monkeypatch.setenv("JAXKIN_IK_KERNEL", "xla")
+    assert not _ik_fused.available(lm, arm5)
+    monkeypatch.setenv("JAXKIN_IK_KERNEL", "cuda")
+    with pytest.raises(jk.JaxkinError, match="JAXKIN_IK_KERNEL"):
+        _ik_fused.available(lm, arm5)
 
 
 def test_vmap_and_grad_through_the_kernel(arm5, monkeypatch):
