@@ -223,7 +223,6 @@ def main(argv=None) -> int:
         choices=("all", "none"),
         help="experiment: unroll the spatial joint scan, or not (default: by backend)",
     )
-    parser.add_argument("--solve", choices=("unrolled", "lu", "cholesky"), help="experiment")
     parser.add_argument("--held", choices=("step", "gradient"), help="experiment")
     parser.add_argument(
         "--fused",
@@ -239,7 +238,6 @@ def main(argv=None) -> int:
 
     _ik._PLAN_FOR = args.plan or _ik._PLAN_FOR
     _ik._WIDE = args.wide or _ik._WIDE
-    _ik._SOLVE = args.solve or _ik._SOLVE
     _ik._HELD_BY = _ik_fused._HELD_BY = args.held or _ik._HELD_BY
     _ik_fused._BLOCK = args.block or _ik_fused._BLOCK
     _ik_fused._WARPS = args.warps or _ik_fused._WARPS
@@ -249,7 +247,7 @@ def main(argv=None) -> int:
     plan = _ik._PLAN_FOR or f"by backend ({jax.default_backend()})"
     print(
         f"IK plan: {plan}, wide {_ik._WIDE}; spatial scan unroll {_spatial._scan_unroll()}; "
-        f"solve {_ik._SOLVE}, held by {_ik._HELD_BY}; fused kernel {args.fused} "
+        f"held by {_ik._HELD_BY}; fused kernel {args.fused} "
         f"(block {_ik_fused._BLOCK}, warps {_ik_fused._WARPS})\n"
     )
     for i, n in enumerate(int(float(x)) for x in args.n.split(",")):

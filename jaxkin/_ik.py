@@ -263,7 +263,7 @@ def _queue(opts: _Options, chain, target, seeds, lanes, tol_pos, tol_rot, max_it
         m = jjt.shape[-1]
         scale = jnp.trace(jjt, axis1=-2, axis2=-1) / m + eps
         a = jjt + (lam * scale)[:, None, None] * jnp.eye(m, dtype=dt)
-        return _jt_e(jac, _SOLVERS[_SOLVE](a, e))
+        return _jt_e(jac, spd_solve(a, e))
 
     def propose(s):
         e, jac, q = s["e"], s["jac"], s["q"]
@@ -400,27 +400,13 @@ def _lane_count(size: int) -> int:
 _WIDE = 1 << 17
 #: "cpu" or "accelerator" to force a plan (tests, bench); None: by the default backend
 _PLAN_FOR = None
-#: experiments (bench_ik.py --solve, --held): the LM system's solver, and what the active
-#: set tests, the LM step ("step") or the descent direction J^T e ("gradient", one solve
-#: less per iteration, slightly lower success on the CPU; bench/README.md)
-_SOLVE = "unrolled"
+#: experiment (bench_ik.py --held): what the active set tests, the LM step ("step") or
+#: the descent direction J^T e ("gradient", one solve less per iteration, slightly lower
+#: success on the CPU; bench/README.md)
 _HELD_BY = "step"
 #: the fused kernel (`jaxkin._ik_fused`): None by backend (on one GPU, for LM on a spatial
 #: chain), True to force it (run by Pallas' interpreter on a CPU: tests), False for XLA
 _FUSED = None
-
-
-def _cho_solve(a, b):
-    from jax.scipy.linalg import cho_factor, cho_solve  # an experiment: not at import time
-
-    return cho_solve(cho_factor(a), b)
-
-
-_SOLVERS = {
-    "unrolled": spd_solve,
-    "lu": lambda a, b: jnp.linalg.solve(a, b[..., None])[..., 0],
-    "cholesky": _cho_solve,
-}
 
 
 def _plan_kind() -> str:

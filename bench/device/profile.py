@@ -64,12 +64,7 @@ def main() -> None:
         choices=("all", "none"),
         help="experiment: unroll the spatial joint scan, or not (default: by backend)",
     )
-    parser.add_argument("--solve", choices=("unrolled", "lu", "cholesky"))
     args = parser.parse_args()
-    if args.solve:
-        from jaxkin import _ik
-
-        _ik._SOLVE = args.solve
     if args.unroll:
         from jaxkin import _spatial
 

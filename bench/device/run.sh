@@ -33,7 +33,7 @@ nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=c
 python3 -c "from jaxkin import _ik_fused as f; print('compute capability', f._capability())"
 for SECTION in "$@"; do
     case $SECTION in
-    goal)  # the IK problem, with the peer in the same run
+    goal)  # the IK problem, with the peer in the same run (default: fused on a GPU)
         run goal32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 $PEER
         run goal24 $IK --n 2000,1e6 --restarts 24 --max-iters 20 --no-peers
         ;;
@@ -53,11 +53,9 @@ for SECTION in "$@"; do
         run fused-b64 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --block 64 --warps 2
         run fused-b256 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --no-peers --fused on --block 256 --warps 8
         ;;
-    ik2)  # variants at batch 2000: the joint scan, the LM solver, the active set's test
-        A="--n 2000 --restarts 32 --max-iters 20 --no-peers"
+    ik2)  # variants of the XLA loop at batch 2000: the joint scan, the active set's test
+        A="--n 2000 --restarts 32 --max-iters 20 --no-peers --fused off"
         run ik2-no-unroll $IK $A --unroll none
-        run ik2-lu $IK $A --solve lu
-        run ik2-chol $IK $A --solve cholesky
         run ik2-grad $IK $A --held gradient
         ;;
     profile)
@@ -72,11 +70,9 @@ for SECTION in "$@"; do
         run fk-kernels python3 bench_fk.py --kernels --kernel-batch 10000000 --runs 5
         ;;
     short)  # the shortest useful call: the IK goal with the peer, replay at both ends, fk
-        run goal32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 $PEER
+        run goal32 $IK --n 2000,1e6 --restarts 32 --max-iters 20 --fused both $PEER
         run replay python3 bench_replay.py --sizes 1024,65536 --runs 3
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
-        run ik2-lu $IK --n 2000 --restarts 32 --max-iters 20 --no-peers --solve lu
-        run ik2-grad $IK --n 2000 --restarts 32 --max-iters 20 --no-peers --held gradient
         ;;
     replay)
         run replay python3 bench_replay.py --sizes 1024,8192,65536 --runs 5
