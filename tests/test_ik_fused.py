@@ -255,3 +255,18 @@ def test_vmap_and_grad_through_the_kernel(arm5, monkeypatch):
     fused = grad()
     monkeypatch.setattr(_ik, "_FUSED", False)
     np.testing.assert_allclose(fused, grad(), rtol=1e-9, atol=1e-12)
+
+
+def test_kernel_options(arm5, monkeypatch):
+    """float32, no limits, no restarts, in chunks: the answers reach their targets."""
+    rng = np.random.default_rng(7)
+    q_star = rng.uniform(*_box(arm5), (10, arm5.dof))
+    target = np.asarray(jk.end_effector(arm5, q_star))[:, :3, 3].astype(np.float32)
+    q0 = (q_star + rng.uniform(-0.2, 0.2, q_star.shape)).astype(np.float32)
+    monkeypatch.setattr(_ik, "_FUSED", True)
+    chain = jax.tree.map(lambda x: x.astype(np.float32), arm5)
+    res = jk.ik(chain, target, q0, limits=False, chunk_size=4, max_iters=30)
+    assert res.q.dtype == np.float32 and res.q.shape == (10, arm5.dof)
+    assert np.all(np.asarray(res.success))
+    tip = np.asarray(jk.end_effector(arm5, np.asarray(res.q, np.float64)))[:, :3, 3]
+    np.testing.assert_array_less(np.linalg.norm(tip - target, axis=-1), 2e-4)
