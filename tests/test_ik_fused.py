@@ -159,7 +159,8 @@ def test_solve_items_is_the_xla_iteration(solved):
     _, _, q, e, its, xla = solved
     ok = np.asarray(xla.success)
     assert ok.mean() > 0.25
-    np.testing.assert_array_equal(np.max(np.abs(e), -1) <= TOL, ok)
+    norms = np.linalg.norm(e[:, :3], axis=-1), np.linalg.norm(e[:, 3:], axis=-1)
+    np.testing.assert_array_equal((norms[0] <= TOL) & (norms[1] <= TOL), ok)
     np.testing.assert_allclose(q[ok], np.asarray(xla.q)[ok], atol=1e-9)
     np.testing.assert_array_equal(its[ok], np.asarray(xla.iterations)[ok])
 
