@@ -4,9 +4,10 @@ Every (target, seed) pair is an item. A kernel program takes a block of items (o
 GPU thread) and runs all their iterations in registers: forward kinematics, Jacobian,
 residual, the damped solve, the active set at the joint limits, the accept test; it
 writes only each item's answer. The XLA program of `jaxkin._ik._queue` runs the same
-iteration as about a hundred kernels per loop step, each reading and writing its
-intermediates in memory, plus a device-to-host read of the loop's condition per step;
-here a whole solve is one launch.
+iteration as many fused kernels per loop step (121 in the CPU's optimized program), each
+reading and writing its intermediates in memory, plus a device-to-host read of the
+loop's condition per step; here a whole solve is one launch (on an H100, 13x faster at
+2000 targets and 3.5x at 1e6: bench/README.md, "On a GPU", run 3).
 
 The algorithm is `_queue`'s for an item with one seed: start at the seed (projected into
 the limits), take up to `max_iters` LM steps, stop at convergence, at a local minimum
