@@ -238,7 +238,7 @@ def main(argv=None) -> int:
 
     _ik._PLAN_FOR = args.plan or _ik._PLAN_FOR
     _ik._WIDE = args.wide or _ik._WIDE
-    _ik._HELD_BY = _ik_fused._HELD_BY = args.held or _ik._HELD_BY
+    _ik._HELD_BY = args.held or _ik._HELD_BY
     _ik_fused._BLOCK = args.block or _ik_fused._BLOCK
     _ik_fused._WARPS = args.warps or _ik_fused._WARPS
     if args.unroll:

@@ -198,8 +198,9 @@ def _solve(opts: _Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
     if opts.fused:  # every seed of every target an item of one kernel
         interpret = jax.default_backend() == "cpu"  # the tests' way to run it
         q, e, its = _ik_fused.solve(
-            opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=interpret
-        )
+            opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=interpret,
+            held_by=_HELD_BY,
+        )  # fmt: skip
         return _pick(chain, opts, q, e, its, tol_pos, tol_rot)
     groups, lanes = _plan(size, n_seeds)
     if groups > 1:

@@ -33,9 +33,6 @@ from ._spatial import _joint_constants
 #: items per kernel program (one per thread of `_WARPS` warps); read at trace time
 _BLOCK = 128
 _WARPS = 4
-#: experiment (as `jaxkin._ik._HELD_BY`): what the active set tests, the LM step or the
-#: gradient (one solve less per iteration: a smaller kernel that compiles sooner)
-_HELD_BY = "step"
 
 # layout of the constants vector: per joint, the table c1, c0, c2 (27), the fixed shift
 # (3), the slide direction w (3), the axis (3), the reference (1), the limits (2)
@@ -158,12 +155,13 @@ def _where(mask, new, old):
     return [jnp.where(mask, a, b) for a, b in zip(new, old, strict=True)]
 
 
-def solve_items(c, joints, kind, limits, t, q0, recheck=True):
+def solve_items(c, joints, kind, limits, t, q0, recheck=True, held_by="step"):
     """Solve items: `t` target vectors, `q0` seed vectors (n). Returns (q, e, iterations).
 
     `c(i)` gives the constants (`constants`). Each item runs `_ik._queue`'s LM iteration
     on its own seed; the loop stops when no item is active. `recheck`: evaluate the
     residual again at the answer (see below; not needed inside one GPU kernel).
+    `held_by`: what the active set tests (`jaxkin._ik._HELD_BY`, an experiment).
     """
     n = len(joints)
     dt = jnp.result_type(q0[0])
@@ -202,7 +200,7 @@ def solve_items(c, joints, kind, limits, t, q0, recheck=True):
     def propose(q, e, jac, lam):
         if not limits:
             return lm_step(jac, e, lam)
-        if _HELD_BY == "gradient":  # the descent direction J^T e: one solve less
+        if held_by == "gradient":  # the descent direction J^T e: one solve less
             dq = [sum(jac[i][k] * e[i] for i in range(len(e))) for k in range(n)]
         else:
             dq = lm_step(jac, e, lam)
@@ -251,7 +249,7 @@ def solve_items(c, joints, kind, limits, t, q0, recheck=True):
     return q, e, it
 
 
-def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=False):
+def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=False, held_by="step"):
     """All seeds of all targets as items of one kernel: target (B, ...), seeds (B, S, n).
 
     Returns (q (B, S, n), e (B, S, m), iterations (B, S)).
@@ -277,7 +275,7 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
         c = values.__getitem__
         q, e, it = solve_items(
             c, joints, kind, limits, [t_ref[i, :] for i in range(t.shape[0])],
-            [s_ref[k, :] for k in range(n)], recheck=interpret,
+            [s_ref[k, :] for k in range(n)], recheck=interpret, held_by=held_by,
         )  # fmt: skip
         for k in range(n):
             q_ref[k, :] = q[k]
