@@ -211,6 +211,23 @@ def arg_parser(description: str, sizes: tuple[int, ...] = (1, 1000, 100_000)):
     return parser
 
 
+def add_unroll_option(parser) -> None:
+    """`--unroll all|none`: an experiment, the spatial joint scan unrolled or not."""
+    parser.add_argument(
+        "--unroll",
+        choices=("all", "none"),
+        help="experiment: unroll the spatial joint scan, or not (default: by backend)",
+    )
+
+
+def apply_unroll_option(args) -> None:
+    """Set `jaxkin._spatial._SCAN_UNROLL` from `--unroll` (read when kernels are traced)."""
+    if args.unroll:
+        from jaxkin import _spatial
+
+        _spatial._SCAN_UNROLL = True if args.unroll == "all" else 1
+
+
 def fmt_seconds(seconds: float | None) -> str:
     if seconds is None:
         return "-"

@@ -35,6 +35,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import (  # noqa: E402
+    add_unroll_option,
+    apply_unroll_option,
     arg_parser,
     compile_jit,
     fmt_rate,
@@ -473,16 +475,12 @@ def main():
     parser.add_argument(
         "--kernel-batch", type=int, default=100_000, help="batch of the planar kernel comparison"
     )
-    parser.add_argument(
-        "--unroll",
-        choices=("all", "none"),
-        help="experiment: unroll the spatial joint scan, or not (default: by backend)",
-    )
+    add_unroll_option(parser)
     args = parser.parse_args()
+    apply_unroll_option(args)
     if args.unroll:
         from jaxkin import _spatial
 
-        _spatial._SCAN_UNROLL = True if args.unroll == "all" else 1
         print(f"spatial joint scan unroll: {_spatial._scan_unroll()}")
     sections = ["kernels"] if args.kernels else [s.strip() for s in args.only.split(",")]
     unknown = set(sections) - set(SECTIONS)

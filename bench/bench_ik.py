@@ -29,6 +29,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from _common import (
+    add_unroll_option,
+    apply_unroll_option,
     arg_parser,
     fmt_rate,
     fmt_seconds,
@@ -129,7 +131,6 @@ def panda_problem(args, n: int) -> None:
             flush=True,
         )
     _ik._FUSED = None
-    times = [best]
     if args.peers:
         with tempfile.TemporaryDirectory() as tmp:
             prob = os.path.join(tmp, "problem.npz")
@@ -150,7 +151,7 @@ def panda_problem(args, n: int) -> None:
                             fmt_seconds(t),
                             f"{100 * ok_p.mean():.2f} %",
                             f"{1e3 * np.median(pos_p):.3g} mm",
-                            f"{t / min(times):.2f}",
+                            f"{t / best:.2f}",
                         ]
                     )
     print_table(
@@ -218,11 +219,7 @@ def main(argv=None) -> int:
         "--plan", choices=("cpu", "accelerator"), help="experiment: force jaxkin's IK plan"
     )
     parser.add_argument("--wide", type=int, help="experiment: the accelerator plan's slots")
-    parser.add_argument(
-        "--unroll",
-        choices=("all", "none"),
-        help="experiment: unroll the spatial joint scan, or not (default: by backend)",
-    )
+    add_unroll_option(parser)
     parser.add_argument("--held", choices=("step", "gradient"), help="experiment")
     parser.add_argument(
         "--fused",
@@ -241,8 +238,7 @@ def main(argv=None) -> int:
     _ik._HELD_BY = args.held or _ik._HELD_BY
     _ik_fused._BLOCK = args.block or _ik_fused._BLOCK
     _ik_fused._WARPS = args.warps or _ik_fused._WARPS
-    if args.unroll:
-        _spatial._SCAN_UNROLL = True if args.unroll == "all" else 1
+    apply_unroll_option(args)
     print_environment()
     plan = _ik._PLAN_FOR or f"by backend ({jax.default_backend()})"
     print(

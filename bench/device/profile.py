@@ -26,7 +26,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "peers"))
-from _common import panda_urdf  # noqa: E402
+from _common import add_unroll_option, apply_unroll_option, panda_urdf  # noqa: E402
 from run_peers import UrdfChain  # noqa: E402
 
 import jaxkin as jk  # noqa: E402
@@ -59,16 +59,9 @@ def main() -> None:
     parser.add_argument("--max-iters", type=int, default=20)
     parser.add_argument("--calls", type=int, default=3)
     parser.add_argument("--top", type=int, default=25)
-    parser.add_argument(
-        "--unroll",
-        choices=("all", "none"),
-        help="experiment: unroll the spatial joint scan, or not (default: by backend)",
-    )
+    add_unroll_option(parser)
     args = parser.parse_args()
-    if args.unroll:
-        from jaxkin import _spatial
-
-        _spatial._SCAN_UNROLL = True if args.unroll == "all" else 1
+    apply_unroll_option(args)
     make = ik_call if args.what == "ik" else fk_call
     f, inputs = make(int(args.n), args.restarts, args.max_iters)
     for _ in range(3):
