@@ -28,6 +28,7 @@ import jax.numpy as jnp
 
 from ._errors import JaxkinError
 from ._linalg import spd_solve_entries
+from ._so3 import log_entries
 from ._spatial import _joint_constants
 
 #: items per kernel program (one per thread of `_WARPS` warps); read at trace time
@@ -112,33 +113,6 @@ def pose_jacobian(c, joints, q):
     return (rot, pos), jac
 
 
-def so3_log(r):
-    """`jaxkin._so3.log` on entries r[i][j]: the rotation vector, 3 vectors."""
-    v = [0.5 * (r[2][1] - r[1][2]), 0.5 * (r[0][2] - r[2][0]), 0.5 * (r[1][0] - r[0][1])]
-    cos = 0.5 * (r[0][0] + r[1][1] + r[2][2] - 1.0)
-    sin2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-    tiny = float(jnp.finfo(jnp.result_type(cos)).eps)
-    small = sin2 < tiny
-    sin = jnp.sqrt(jnp.where(small, 1.0, sin2))
-    factor = jnp.arctan2(sin, cos) / sin
-    near_zero = 1.0 + (1.0 - cos) / 3.0
-    # near pi: the column of (R + R^T)/2 - cos I with the largest diagonal entry
-    sym = [[0.5 * (r[i][j] + r[j][i]) - (cos if i == j else 0.0) for j in range(3)]
-           for i in range(3)]  # fmt: skip
-    d = [sym[i][i] for i in range(3)]
-    first = (d[0] >= d[1]) & (d[0] >= d[2])
-    second = ~first & (d[1] >= d[2])
-    col = [jnp.where(first, sym[i][0], jnp.where(second, sym[i][1], sym[i][2])) for i in range(3)]
-    inv = jax.lax.rsqrt(jnp.maximum(col[0] * col[0] + col[1] * col[1] + col[2] * col[2], tiny))
-    axis = [ci * inv for ci in col]
-    sign = jnp.where(axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2] < 0, -1.0, 1.0)
-    theta_pi = sign * jnp.arctan2(jnp.sqrt(jnp.maximum(sin2, tiny * tiny)), cos)
-    return [
-        jnp.where(small, jnp.where(cos > 0, v[i] * near_zero, theta_pi * axis[i]), factor * v[i])
-        for i in range(3)
-    ]
-
-
 def residual(c, joints, kind, t, q):
     """(e, jac) as `jaxkin._ik.residual`: t is 3 position vectors, or 12 pose entries
     (the rows [R | p] of the target, row-major)."""
@@ -148,7 +122,7 @@ def residual(c, joints, kind, t, q):
     tr = [[t[4 * i + j] for j in range(3)] for i in range(3)]
     pos_err = [t[4 * i + 3] - pos[i] for i in range(3)]
     rel = [[sum(tr[i][k] * rot[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
-    return pos_err + so3_log(rel), jac
+    return pos_err + log_entries(rel), jac
 
 
 def _where(mask, new, old):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jax import lax
 
 
 def vee(w):
@@ -15,31 +16,42 @@ def vee(w):
 def log(rot):
     """The rotation vector (axis times angle, |.| in [0, pi]) of (..., 3, 3) rotations.
 
+    `log_entries` on the entries of `rot`.
+    """
+    entries = [[rot[..., i, j] for j in range(3)] for i in range(3)]
+    return jnp.stack(log_entries(entries), -1)
+
+
+def log_entries(r):
+    """`log` on entries: ``r[i][j]`` arrays of one shape; returns the 3 entries of the
+    rotation vector (the fused IK kernel, `jaxkin._ik_fused`, calls this on per-item
+    vectors).
+
     Uses ``atan2(|v|, cos)`` for the angle, which is accurate near 0 and pi, and a
     separate branch near pi where the skew part vanishes. Every branch is evaluated
     on safe inputs ("double where"), so values and gradients stay finite everywhere.
     """
-    v = vee(rot)  # sin(theta) * axis
-    cos = 0.5 * (jnp.trace(rot, axis1=-2, axis2=-1) - 1.0)
-    sin2 = jnp.sum(v * v, -1)
-    tiny = jnp.finfo(rot.dtype).eps
+    v = [0.5 * (r[2][1] - r[1][2]), 0.5 * (r[0][2] - r[2][0]), 0.5 * (r[1][0] - r[0][1])]
+    cos = 0.5 * (r[0][0] + r[1][1] + r[2][2] - 1.0)
+    sin2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    tiny = float(jnp.finfo(jnp.result_type(cos)).eps)
     small = sin2 < tiny
     sin = jnp.sqrt(jnp.where(small, 1.0, sin2))
-    theta = jnp.arctan2(sin, cos)
-    generic = (theta / sin)[..., None] * v
-    # near 0: theta / sin(theta) -> 1
-    near_zero = v * (1.0 + (1.0 - cos)[..., None] / 3.0)
+    factor = jnp.arctan2(sin, cos) / sin  # theta / sin(theta)
+    near_zero = 1.0 + (1.0 - cos) / 3.0  # its limit near 0
     # near pi: (R + R^T)/2 - cos I = (1 - cos) u u^T; take the column of the largest diagonal
-    sym = 0.5 * (rot + jnp.swapaxes(rot, -1, -2)) - cos[..., None, None] * jnp.eye(
-        3, dtype=rot.dtype
-    )
-    diag = jnp.diagonal(sym, axis1=-2, axis2=-1)
-    k = jnp.argmax(diag, -1)
-    col = jnp.take_along_axis(sym, k[..., None, None], -1)[..., 0]
-    norm = jnp.sqrt(jnp.maximum(jnp.sum(col * col, -1), tiny))
-    axis = col / norm[..., None]
+    sym = [[0.5 * (r[i][j] + r[j][i]) - (cos if i == j else 0.0) for j in range(3)]
+           for i in range(3)]  # fmt: skip
+    d = [sym[i][i] for i in range(3)]
+    first = (d[0] >= d[1]) & (d[0] >= d[2])
+    second = ~first & (d[1] >= d[2])
+    col = [jnp.where(first, sym[i][0], jnp.where(second, sym[i][1], sym[i][2])) for i in range(3)]
+    inv = lax.rsqrt(jnp.maximum(col[0] * col[0] + col[1] * col[1] + col[2] * col[2], tiny))
+    axis = [ci * inv for ci in col]
     # the sign of the axis: agree with the (tiny) skew part where it has one
-    sign = jnp.where(jnp.sum(axis * v, -1) < 0, -1.0, 1.0)
-    theta_pi = jnp.arctan2(jnp.sqrt(jnp.maximum(sin2, tiny * tiny)), cos)
-    near_pi = (sign * theta_pi)[..., None] * axis
-    return jnp.where(small[..., None], jnp.where((cos > 0)[..., None], near_zero, near_pi), generic)
+    sign = jnp.where(axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2] < 0, -1.0, 1.0)
+    theta_pi = sign * jnp.arctan2(jnp.sqrt(jnp.maximum(sin2, tiny * tiny)), cos)
+    return [
+        jnp.where(small, jnp.where(cos > 0, v[i] * near_zero, theta_pi * axis[i]), factor * v[i])
+        for i in range(3)
+    ]

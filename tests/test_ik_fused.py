@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 
 import jaxkin as jk
 from jaxkin import _ik, _ik_fused
+from jaxkin._so3 import log_entries
 
 ARM5 = os.path.join(os.path.dirname(__file__), "models", "arm5.xml")  # R R P R R, a site
 PANDA = os.path.join(
@@ -98,7 +99,7 @@ def test_so3_log_against_scipy():
     vecs = np.concatenate([vecs, axes * angles[:, None], np.zeros((1, 3))])
     mats = Rotation.from_rotvec(vecs).as_matrix()
     entries = lambda r: [[r[:, i, j] for j in range(3)] for i in range(3)]  # noqa: E731
-    got = jax.jit(lambda r: jnp.stack(_ik_fused.so3_log(entries(r)), -1))(mats)
+    got = jax.jit(lambda r: jnp.stack(log_entries(entries(r)), -1))(mats)
     got = np.array(got)  # a writable copy (SciPy's from_rotvec wants one)
     # the same rotation (a rotation by pi has two vectors, +-u pi)
     np.testing.assert_allclose(Rotation.from_rotvec(got).as_matrix(), mats, atol=1e-7)
