@@ -220,12 +220,14 @@ def add_unroll_option(parser) -> None:
     )
 
 
-def apply_unroll_option(args) -> None:
-    """Set `jaxkin._spatial._SCAN_UNROLL` from `--unroll` (read when kernels are traced)."""
-    if args.unroll:
-        from jaxkin import _spatial
+def apply_unroll_option(args, chain):
+    """`chain` with the joint scan unrolled as `--unroll` says (a static field of the
+    chain, so part of the compile key); planar chains and no option: `chain` itself."""
+    if not args.unroll or not hasattr(chain, "unroll"):
+        return chain
+    import dataclasses
 
-        _spatial._SCAN_UNROLL = True if args.unroll == "all" else 1
+    return dataclasses.replace(chain, unroll=True if args.unroll == "all" else 1)
 
 
 def fmt_seconds(seconds: float | None) -> str:

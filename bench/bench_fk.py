@@ -49,7 +49,7 @@ from _common import (  # noqa: E402
 )
 
 import jaxkin as jk  # noqa: E402
-from jaxkin._spatial import _sincos  # noqa: E402
+from jaxkin._math.trig import sincos as _sincos  # noqa: E402
 
 SECTIONS = ("planar", "spatial", "first-call", "throughput", "kernels")
 DEFAULT = ("planar", "spatial", "first-call", "throughput")

@@ -13,18 +13,18 @@ import importlib as _importlib
 from . import analytic as analytic
 from . import traj as traj
 from ._errors import JaxkinError as JaxkinError
-from ._ik import IKResult as IKResult
-from ._ik import ik as ik
+from ._ik.api import ik as ik
+from ._ik.result import IKResult as IKResult
 from ._kinematics import end_effector as end_effector
 from ._kinematics import fk as fk
 from ._kinematics import jacobian as jacobian
 from ._kinematics import jacobians as jacobians
 from ._kinematics import joint_torques as joint_torques
-from ._load import load as load
-from ._planar import PlanarChain as PlanarChain
-from ._planar import planar as planar
+from ._model.load import load as load
+from ._model.planar import PlanarChain as PlanarChain
+from ._model.planar import planar as planar
+from ._model.spatial import SpatialChain as SpatialChain
 from ._shard import shard_batch as shard_batch
-from ._spatial import SpatialChain as SpatialChain
 
 __version__ = "0.1.0"
 

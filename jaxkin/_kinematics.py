@@ -1,9 +1,10 @@
 """Forward kinematics, Jacobians (finite differences, autodiff, closed form) and torques.
 
 Every function takes a chain (`PlanarChain` or `SpatialChain`) and joint values of
-shape (..., n), and broadcasts over the leading axes. The chain supplies two
-kernels, ``_frames`` and ``_jacobians``; everything here is built on them, so
-planar and spatial chains share one code path.
+shape (..., n), and broadcasts over the leading axes. The chain supplies the
+kernels (``_frames``, ``_jacobians``, ``_end_effector``) and the pose arithmetic of
+`jaxkin._model.chain.Chain`; everything here is built on them, so every kind of model
+shares one code path.
 """
 
 from __future__ import annotations
@@ -16,15 +17,9 @@ import numpy as np
 
 from . import _validate as v
 from ._errors import JaxkinError
+from ._model.chain import check_chain
 
 METHODS = ("analytic", "autodiff", "fd")
-
-
-def _check_chain(chain):
-    if not hasattr(chain, "_frames") or not hasattr(chain, "joints"):
-        raise JaxkinError(
-            f"chain: expected a chain from jk.planar or jk.load, got {type(chain).__name__}"
-        )
 
 
 def fk(chain, q):
@@ -39,14 +34,14 @@ def fk(chain, q):
     homogeneous transforms in the base frame. Frame i < n sits at joint i+1 and moves
     with link i+1; frame n is the end effector.
     """
-    _check_chain(chain)
+    check_chain(chain)
     q = v.joint_config(chain, q)
     return _frames(chain, q)
 
 
 def end_effector(chain, q):
     """Pose of the end effector: planar (..., 3) [x, y, theta]; spatial (..., 4, 4)."""
-    _check_chain(chain)
+    check_chain(chain)
     q = v.joint_config(chain, q)
     return _end_effector(chain, q)
 
@@ -62,9 +57,7 @@ def _frames(chain, q):
 
 @jax.jit
 def _end_effector(chain, q):
-    if hasattr(chain, "_end_effector"):
-        return chain._end_effector(q)
-    return chain._frames(q)[..., -1, :]
+    return chain._end_effector(q)
 
 
 @partial(jax.jit, static_argnames=("method", "eps"))
@@ -79,26 +72,6 @@ def _jacobians(chain, q, method, eps):
 def _default_eps(dtype) -> float:
     # central differences: truncation ~ eps^2, rounding ~ machine_eps / eps
     return float(np.finfo(dtype).eps ** (1.0 / 3.0))
-
-
-def _twist_rows(chain, frames, dframes, dframes_rot=None):
-    """Jacobian rows from a frame and its derivative along one direction.
-
-    `frames` (..., n+1, P) and `dframes` (..., n+1, P) for planar chains; spatial:
-    (..., n+1, 4, 4). Returns (..., n+1, task_dim).
-    """
-    if chain.planar:
-        return dframes
-    rot = frames[..., :3, :3]
-    drot = dframes[..., :3, :3]
-    w = drot @ jnp.swapaxes(rot, -1, -2)  # skew(omega) for an exact derivative
-    w = 0.5 * (w - jnp.swapaxes(w, -1, -2))
-    omega = jnp.stack([w[..., 2, 1], w[..., 0, 2], w[..., 1, 0]], -1)
-    return jnp.concatenate([dframes[..., :3, 3], omega], -1)
-
-
-def _wrap(angle):
-    return jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
 
 
 def _check_eps(eps):
@@ -135,12 +108,11 @@ def _jacobians_fd(chain, q, eps):
     taken = jnp.sum((q_plus - q_minus) * eye, -1)  # (..., n), 2h up to rounding
     plus = chain._frames(q_plus)  # (..., n, n+1, ...)
     minus = chain._frames(q_minus)
-    diff = plus - minus
-    if chain.planar:
-        diff = diff.at[..., 2].set(_wrap(diff[..., 2]))
-    mid = mid[..., None, :, :] if chain.planar else mid[..., None, :, :, :]
-    per_col = taken[..., None, None] if chain.planar else taken[..., None, None, None]
-    cols = _twist_rows(chain, mid, diff / per_col)  # (..., n, n+1, task)
+    diff = chain.pose_difference(plus, minus)
+    pose_axes = (None,) * len(chain.pose_shape)
+    mid = jnp.expand_dims(mid, -2 - len(chain.pose_shape))  # (..., 1, n+1, *pose)
+    per_col = taken[(..., None) + pose_axes]
+    cols = chain.twist_rows(mid, diff / per_col)  # (..., n, n+1, task)
     return jnp.moveaxis(cols, -3, -1)
 
 
@@ -151,7 +123,7 @@ def _jacobians_autodiff(chain, q):
     frames = chain._frames(flat)
     dframes = jax.vmap(jax.jacfwd(chain._frames))(flat)  # (B, n+1, ..., n)
     dframes = jnp.moveaxis(dframes, -1, 1)  # (B, n, n+1, ...)
-    cols = _twist_rows(chain, frames[:, None], dframes)
+    cols = chain.twist_rows(frames[:, None], dframes)
     jac = jnp.moveaxis(cols, 1, -1)
     return jac.reshape(batch + jac.shape[1:])
 
@@ -173,7 +145,7 @@ def jacobians(chain, q, *, method="analytic", eps=None):
     frame's origin. For the rotation rows, fd and autodiff differentiate the frame angle
     (planar) or the rotation matrix mapped to angular velocity, ``vee(dR R^T)``.
     """
-    _check_chain(chain)
+    check_chain(chain)
     q = v.joint_config(chain, q)
     eps = _check_eps(eps)
     if method not in METHODS:
@@ -183,7 +155,7 @@ def jacobians(chain, q, *, method="analytic", eps=None):
 
 def jacobian(chain, q, *, frame=-1, method="analytic", eps=None):
     """The Jacobian of one frame (default the end effector): (..., 3, n) or (..., 6, n)."""
-    _check_chain(chain)
+    check_chain(chain)
     i = v.frame_index(chain, frame)
     return jacobians(chain, q, method=method, eps=eps)[..., i, :, :]
 
@@ -200,10 +172,9 @@ def joint_torques(chain, q, wrench, *, frame=-1, method="analytic"):
 
     **Returns:** (..., n) joint torques (N m for R joints, N for P joints).
     """
-    _check_chain(chain)
+    check_chain(chain)
     w = v.as_float(wrench, "wrench")
-    sizes = (2, 3) if chain.planar else (3, 6)
-    v.check_last_dim(w, "wrench", sizes, "(force, or force and moment)")
+    v.check_last_dim(w, "wrench", chain.wrench_sizes, "(force, or force and moment)")
     q = v.joint_config(chain, q)
     try:
         jnp.broadcast_shapes(q.shape[:-1], w.shape[:-1])

@@ -9,7 +9,7 @@ process, and the default mesh spans all of them.
 
 The leading axis must be a multiple of the device count: JAX arrays are laid out
 in equal blocks, and padding here would change the batch the caller gets back.
-`_pad_rows` pads a batch for callers (the command line) that drop the padding
+`pad_rows` pads a batch for callers (the command line) that drop the padding
 themselves.
 """
 
@@ -117,7 +117,7 @@ def _place(arr, sharding):
     return jax.make_array_from_callback(arr.shape, sharding, lambda index: arr[index])
 
 
-def _pad_rows(x, multiple: int):
+def pad_rows(x, multiple: int):
     """(x padded to a multiple of `multiple` rows by repeating its last row, rows added)."""
     x = np.asarray(x)
     pad = -len(x) % multiple

@@ -45,7 +45,8 @@ import numpy as np
 
 from . import _validate as v
 from ._errors import JaxkinError
-from ._planar import PlanarChain, planar
+from ._math.trig import wrap
+from ._model.planar import PlanarChain, planar
 
 __all__ = ["pr", "pr_chain", "rpr", "rpr_chain", "three_link", "two_link"]
 
@@ -74,11 +75,6 @@ def _safe_norm(x, y):
 def _fix_pi(angle):
     """Map -pi (atan2 of -0.0, say) to pi, for angles already in [-pi, pi]."""
     return jnp.where(angle <= -np.pi, angle + 2 * np.pi, angle)
-
-
-def _wrap(angle):
-    """Any angle wrapped to (-pi, pi] (without trigonometry: cheaper to compile and run)."""
-    return _fix_pi(angle - 2 * np.pi * jnp.ceil((angle - np.pi) / (2 * np.pi)))
 
 
 # -- host-side input handling --------------------------------------------------------------
@@ -271,7 +267,7 @@ def _three_link_solve(t, a1, a2, a3, *, tol):
     (x, y, phi, a1, a2, a3), _, ok = _prepare(t, (a1, a2, a3))
     wx, wy = x - a3 * jnp.cos(phi), y - a3 * jnp.sin(phi)
     th1, th2, reach = _two_link(wx, wy, a1, a2, tol, extra_scale=a3)
-    th3 = _wrap(phi[..., None] - th1 - th2)
+    th3 = wrap(phi[..., None] - th1 - th2)
     return jnp.stack([th1, th2, th3], -1), reach & ok[..., None]
 
 
@@ -386,7 +382,7 @@ def _rpr_solve(t, a3, dm, *, tol):
     th1_0 = _fix_pi(_safe_atan2(wy, wx))
     th1 = jnp.stack([th1_0, jnp.where(th1_0 > 0, th1_0 - np.pi, th1_0 + np.pi)], -1)
     d2 = jnp.stack([rho, -rho], -1)
-    th3 = _wrap(th_e[..., None] - th1)
+    th3 = wrap(th_e[..., None] - th1)
     tol = jnp.asarray(_tol(tol, dt, a3 + _safe_norm(x, y)), dt)[..., None]
     valid = d2 >= dm[..., None] - tol
     return jnp.stack([th1, d2, th3], -1), valid & ok[..., None]

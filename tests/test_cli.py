@@ -13,13 +13,13 @@ import sys
 import numpy as np
 import pytest
 
-from jaxkin import _cli
+from jaxkin._cli import main as _cli
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 IMPORTS = (
-    "import sys, jaxkin, jaxkin._cli, jaxkin._demo; "
+    "import sys, jaxkin, jaxkin._cli, jaxkin._cli.demo; "
     "print(sorted({m.split('.')[0] for m in sys.modules} & {'mujoco', 'matplotlib'}))"
 )
 

@@ -16,7 +16,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxkin import JaxkinError, _cli, _cli_ik
+from jaxkin import JaxkinError
+from jaxkin._cli import ik as _cli_ik
+from jaxkin._cli import main as _cli
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODEL = os.path.join(REPO, "tests", "models", "arm5.xml")
@@ -215,7 +217,7 @@ def test_bench_unknown_name(monkeypatch):
 def test_bench_folder_not_found(tmp_path, monkeypatch):
     # neither in the current folder, above it, nor next to the (installed) package
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(_cli, "__file__", str(tmp_path / "site" / "jaxkin" / "_cli.py"))
+    monkeypatch.setattr(_cli, "__file__", str(tmp_path / "site" / "jaxkin" / "_cli" / "main.py"))
     with pytest.raises(JaxkinError, match="bench: no bench/ folder"):
         _cli._find_bench()
 

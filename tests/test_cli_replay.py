@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from jaxkin import _cli
+from jaxkin._cli import main as _cli
 
 WAYPOINTS = np.array([[0.5, 0.5], [-0.3, 1.0]])  # rad, 2 joints
 

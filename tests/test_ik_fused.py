@@ -1,4 +1,4 @@
-"""The fused IK kernel (`jaxkin._ik_fused`), on the CPU.
+"""The fused IK kernel (`jaxkin._ik.fused`), on the CPU.
 
 Its pieces run here as plain jax on whole batches (the kernel's body is ordinary jax
 code on per-item vectors) and are checked against other methods: the pose and Jacobian
@@ -23,8 +23,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import jaxkin as jk
-from jaxkin import _ik, _ik_fused
-from jaxkin._so3 import log_entries
+from jaxkin._ik import config
+from jaxkin._ik import fused as _ik_fused
+from jaxkin._ik.config import Settings, settings
+from jaxkin._ik.residual import residual
+from jaxkin._ik.solve import Options
+from jaxkin._math.so3 import log_entries
 
 ARM5 = os.path.join(os.path.dirname(__file__), "models", "arm5.xml")  # R R P R R, a site
 PANDA = os.path.join(
@@ -144,7 +148,7 @@ def test_solve_items_answers(arm5, solved):
         errs.append((pos, Rotation.from_matrix(rel).magnitude()))
     errs = np.array(errs)
     # the residual returned is the answer's (by jaxkin's residual, tested elsewhere)
-    ref, _ = _ik.residual(arm5, "pose", jnp.asarray(poses), jnp.asarray(q))
+    ref, _ = residual(arm5, "pose", jnp.asarray(poses), jnp.asarray(q))
     np.testing.assert_allclose(e, ref, atol=1e-12)
     # MuJoCo's fk of the answers agrees with it (to the model's rounding, ~1e-7 relative)
     np.testing.assert_allclose(np.linalg.norm(e[:, :3], axis=-1), errs[:, 0], rtol=1e-5, atol=1e-9)
@@ -167,8 +171,9 @@ def test_solve_items_is_the_xla_iteration(solved):
 
 
 @pytest.fixture
-def forced(monkeypatch):
-    monkeypatch.setattr(_ik, "_FUSED", True)
+def forced():
+    with settings(kernel="fused"):
+        yield
 
 
 def test_ik_through_the_kernel(arm5, forced):
@@ -205,7 +210,7 @@ def within(chain, q):
 )
 def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype):
     """The kernel lowers for CUDA (Pallas' Triton lowering runs on any machine)."""
-    opts = _ik._Options("lm", kind, 3, True, False, True)
+    opts = Options("lm", kind, 3, True, False, Settings(plan="accelerator", kernel="fused"))
     shape = (5, 4, 4) if kind == "pose" else (5, 3)
 
     def f(chain, target, seeds):
@@ -220,22 +225,25 @@ def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype):
 
 
 def test_used_only_where_it_applies(arm5, monkeypatch):
-    lm = _ik._Options("lm", "pose", 0, True, False)
-    assert not _ik_fused.available(lm, arm5)  # on a CPU: the XLA solver
-    assert _ik_fused.available(lm, arm5, force=True)
-    assert not _ik_fused.available(lm, jk.planar([1.0, 1.0]), force=True)
-    gd = _ik._Options("gd", "pose", 0, True, False)
-    assert not _ik_fused.available(gd, arm5, force=True)
+    def available(chain=arm5, method="lm", fixed_step=False, kernel=None):
+        return _ik_fused.available(method, fixed_step, chain, kernel)
+
+    assert not available()  # on a CPU: the XLA solver
+    assert available(kernel="fused")
+    assert not available(jk.planar([1.0, 1.0]), kernel="fused")
+    assert not available(method="gd", kernel="fused")
+    assert not available(fixed_step=True, kernel="fused")
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    assert not _ik_fused.available(lm, arm5)  # a device without a CUDA capability
+    assert not available()  # a device without a CUDA capability
     for capability, used in [(7.5, False), (8.0, True), (9.0, True)]:
         monkeypatch.setattr(_ik_fused, "_capability", lambda c=capability: c)
-        assert _ik_fused.available(lm, arm5) == (used and jax.device_count() == 1)
+        assert available() == (used and jax.device_count() == 1)
     monkeypatch.setenv("JAXKIN_IK_KERNEL", "xla")
-    assert not _ik_fused.available(lm, arm5)
+    assert config.current().kernel == "xla"
+    assert not available(kernel=config.current().kernel)
     monkeypatch.setenv("JAXKIN_IK_KERNEL", "cuda")
     with pytest.raises(jk.JaxkinError, match="JAXKIN_IK_KERNEL"):
-        _ik_fused.available(lm, arm5)
+        jk.ik(arm5, np.zeros(3))
 
 
 def test_vmap_and_grad_through_the_kernel(arm5, monkeypatch):
@@ -250,13 +258,13 @@ def test_vmap_and_grad_through_the_kernel(arm5, monkeypatch):
     def grad():
         return np.asarray(jax.grad(lambda x: solve(x).q.sum())(t[0]))
 
-    monkeypatch.setattr(_ik, "_FUSED", True)
-    batch, mapped = solve(t), jax.vmap(solve)(t)
-    assert np.all(np.asarray(batch.success))
-    np.testing.assert_array_equal(np.asarray(mapped.q), np.asarray(batch.q))
-    fused = grad()
-    monkeypatch.setattr(_ik, "_FUSED", False)
-    np.testing.assert_allclose(fused, grad(), rtol=1e-9, atol=1e-12)
+    with settings(kernel="fused"):
+        batch, mapped = solve(t), jax.vmap(solve)(t)
+        assert np.all(np.asarray(batch.success))
+        np.testing.assert_array_equal(np.asarray(mapped.q), np.asarray(batch.q))
+        fused = grad()
+    with settings(kernel="xla"):
+        np.testing.assert_allclose(fused, grad(), rtol=1e-9, atol=1e-12)
 
 
 def test_kernel_options(arm5, monkeypatch):
@@ -265,9 +273,9 @@ def test_kernel_options(arm5, monkeypatch):
     q_star = rng.uniform(*_box(arm5), (10, arm5.dof))
     target = np.asarray(jk.end_effector(arm5, q_star))[:, :3, 3].astype(np.float32)
     q0 = (q_star + rng.uniform(-0.2, 0.2, q_star.shape)).astype(np.float32)
-    monkeypatch.setattr(_ik, "_FUSED", True)
     chain = jax.tree.map(lambda x: x.astype(np.float32), arm5)
-    res = jk.ik(chain, target, q0, limits=False, chunk_size=4, max_iters=30)
+    with settings(kernel="fused"):
+        res = jk.ik(chain, target, q0, limits=False, chunk_size=4, max_iters=30)
     assert res.q.dtype == np.float32 and res.q.shape == (10, arm5.dof)
     assert np.all(np.asarray(res.success))
     tip = np.asarray(jk.end_effector(arm5, np.asarray(res.q, np.float64)))[:, :3, 3]

@@ -1,15 +1,16 @@
 """The accelerator plan of `jk.ik` (seeds side by side), exercised on the CPU.
 
-On a GPU, `jk.ik` runs a small batch's seeds side by side (`jaxkin._ik._plan`); this
-module forces that plan here and checks its answers against an independent NumPy fk.
-The plan is read when the solver is traced, so the solve uses a batch size of its own.
+On a GPU, `jk.ik` runs a small batch's seeds side by side (`jaxkin._ik.plan`); this
+module forces that plan here (`jaxkin._ik.config.settings`, part of the compile key) and
+checks its answers against an independent NumPy fk.
 """
 
 import numpy as np
 import pytest
 
 import jaxkin as jk
-from jaxkin import _ik
+from jaxkin._ik.config import Settings, settings
+from jaxkin._ik.plan import plan as _plan
 
 LENGTHS = np.array([1.0, 0.8, 0.5])
 ARM = jk.planar(LENGTHS)
@@ -20,19 +21,21 @@ def _tip(q):
     return np.stack([np.cos(theta) @ LENGTHS, np.sin(theta) @ LENGTHS], -1)
 
 
-def test_plan_arithmetic(monkeypatch):
-    monkeypatch.setattr(_ik, "_PLAN_FOR", "cpu")
-    assert _ik._plan(10_000, 17) == (1, 1250)  # one seed after another, B / 8 slots
-    monkeypatch.setattr(_ik, "_PLAN_FOR", "accelerator")
-    monkeypatch.setattr(_ik, "_WIDE", 64)
-    assert _ik._plan(8, 5) == (5, 40)  # every seed side by side, every item a slot
-    assert _ik._plan(23, 5) == (2, 46)
-    assert _ik._plan(1000, 5) == (1, 125)  # a large batch: a work queue again
+def test_plan_arithmetic():
+    assert _plan(Settings(plan="cpu"), 10_000, 17) == (1, 1250)  # in turn, B / 8 slots
+    wide = Settings(plan="accelerator", wide=64)
+    assert _plan(wide, 8, 5) == (5, 40)  # every seed side by side, every item a slot
+    assert _plan(wide, 23, 5) == (2, 46)
+    assert _plan(wide, 1000, 5) == (1, 125)  # a large batch: a work queue again
 
 
-def test_side_by_side_seeds(monkeypatch):
-    monkeypatch.setattr(_ik, "_PLAN_FOR", "accelerator")
-    monkeypatch.setattr(_ik, "_WIDE", 64)
+@pytest.fixture
+def side_by_side():
+    with settings(plan="accelerator", wide=64):
+        yield
+
+
+def test_side_by_side_seeds(side_by_side):
     rng = np.random.default_rng(0)
     reachable = _tip(rng.uniform(-np.pi, np.pi, (20, 3)))
     far = np.array([[3.0, 0.0], [0.0, -2.5], [np.nan, 0.0]])
@@ -52,7 +55,6 @@ def test_side_by_side_seeds(monkeypatch):
 
 
 @pytest.mark.parametrize("plan", ["cpu", "accelerator"])
-def test_plan_override_is_read(monkeypatch, plan):
-    monkeypatch.setattr(_ik, "_PLAN_FOR", plan)
-    groups, _ = _ik._plan(4, 3)
+def test_plan_override_is_read(plan):
+    groups, _ = _plan(Settings(plan=plan), 4, 3)
     assert (groups > 1) == (plan == "accelerator")

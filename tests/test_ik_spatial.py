@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import jaxkin as jk
-from jaxkin._load import compile_model
+from jaxkin._model.load import compile_model
 
 ARM5 = os.path.join(os.path.dirname(__file__), "models", "arm5.xml")
 PANDA = os.path.join(

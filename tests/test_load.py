@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxkin as jk
-from jaxkin._load import compile_model
+from jaxkin._model.load import compile_model
 
 MODELS = os.path.join(os.path.dirname(__file__), "models")
 ARM5 = os.path.join(MODELS, "arm5.xml")

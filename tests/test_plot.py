@@ -20,7 +20,7 @@ import pytest  # noqa: E402
 from PIL import Image  # noqa: E402
 
 import jaxkin as jk  # noqa: E402
-from jaxkin.sim._replay_result import Replay  # noqa: E402
+from jaxkin.sim import Replay  # noqa: E402
 from jaxkin.traj import Trajectory  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

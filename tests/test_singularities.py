@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import jaxkin as jk
-from jaxkin import _so3
+from jaxkin._math import so3 as _so3
 
 # A spatial arm that is singular at q = 0: yaw about z, then shoulder and elbow pitch
 # about y, links of 0.5 m along z. At q = 0 it stands straight up along the yaw axis.

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 import jaxkin as jk
-from jaxkin._load import compile_model
+from jaxkin._model.load import compile_model
 
 MODELS = os.path.join(os.path.dirname(__file__), "models")
 ARM5 = os.path.join(MODELS, "arm5.xml")
@@ -425,21 +425,19 @@ def test_stacked_geometry_is_refused_with_a_pointer_to_vmap():
 
 def test_joint_scan_unrolled_on_accelerators_and_equal(monkeypatch):
     """The joint recursion runs as a loop on a CPU and unrolled elsewhere; both compute
-    the same frames and Jacobians (each setting traced at a batch shape of its own)."""
-    from jaxkin import _spatial
+    the same frames and Jacobians (the chain's static `unroll` is part of the compile key)."""
+    from jaxkin._model.spatial import scan_unroll
 
-    monkeypatch.setattr(_spatial, "_SCAN_UNROLL", None)
-    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    assert _spatial._scan_unroll() is True
-    monkeypatch.setattr(jax, "default_backend", lambda: "cpu")
-    assert _spatial._scan_unroll() == 1
     chain = jk.load(os.path.join(os.path.dirname(__file__), "models", "arm5.xml"), ee="link5")
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert scan_unroll(chain) is True
+    monkeypatch.setattr(jax, "default_backend", lambda: "cpu")
+    assert scan_unroll(chain) == 1
+    assert scan_unroll(dataclasses.replace(chain, unroll=True)) is True
     q = np.random.default_rng(4).uniform(-1.0, 1.0, (7, chain.dof))
     outs = []
-    for unroll, rows in ((1, 5), (True, 6)):
-        monkeypatch.setattr(_spatial, "_SCAN_UNROLL", unroll)
-        outs.append(
-            [np.asarray(x)[:5] for x in (jk.fk(chain, q[:rows]), jk.jacobians(chain, q[:rows]))]
-        )
+    for unroll in (1, True):
+        c = dataclasses.replace(chain, unroll=unroll)
+        outs.append([np.asarray(x) for x in (jk.fk(c, q), jk.jacobians(c, q))])
     for loop, unrolled in zip(*outs, strict=True):
         np.testing.assert_allclose(unrolled, loop, rtol=1e-6, atol=1e-6)

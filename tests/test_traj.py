@@ -182,14 +182,14 @@ def test_linear_workspace_se3_geodesic():
 
 def test_workspace_rotation_path_helpers():
     """The geodesic and its tangent: R(s) = exp(s phi) R_a, angular velocity phi."""
-    from jaxkin.traj import _workspace as ws
+    from jaxkin._math import so3
 
     chain = jk.load(SIX, ee="tool")
     a, b = np.eye(4), np.eye(4)
     a[:3, :3], b[:3, :3] = _zyx([0.3, -0.2, 0.5]), _zyx([-1.0, 0.7, 2.0])
     b[:3, 3] = [0.1, 0.2, 0.3]
-    tan = np.asarray(jax.jit(lambda x, y: ws.tangent(chain, "pose", x, y))(a, b))
-    point_at = jax.jit(lambda x, y, s: ws.point_at(chain, "pose", x, y, s))
+    tan = np.asarray(jax.jit(lambda x, y: chain.path_tangent("pose", x, y))(a, b))
+    point_at = jax.jit(lambda x, y, s: chain.interpolate("pose", x, y, s))
     phi = Rotation.from_matrix(b[:3, :3] @ a[:3, :3].T).as_rotvec()
     np.testing.assert_allclose(tan, np.r_[b[:3, 3], phi], atol=1e-12)
     for s in (0.0, 0.3, 1.0):
@@ -197,7 +197,7 @@ def test_workspace_rotation_path_helpers():
         want = Rotation.from_rotvec(s * phi).as_matrix() @ a[:3, :3]
         np.testing.assert_allclose(got[:3, :3], want, atol=1e-12)
         np.testing.assert_allclose(got[3], [0, 0, 0, 1])
-    np.testing.assert_allclose(ws.so3_exp(jnp.zeros(3)), np.eye(3), atol=0)
+    np.testing.assert_allclose(so3.exp(jnp.zeros(3)), np.eye(3), atol=0)
 
 
 # -- time scaling -----------------------------------------------------------------------

@@ -8,8 +8,8 @@ import jax
 import numpy as np
 
 from .._errors import JaxkinError
-from .._kinematics import _check_chain as check_chain
 from .._kinematics import fk, jacobian
+from .._model.chain import check_chain
 from .._validate import check_finite
 
 # One compiled program per chain and padded length (see `_padded`), instead of the
@@ -97,10 +97,7 @@ def _padded(f, chain, q: np.ndarray) -> np.ndarray:
 def frame_points(chain, q: np.ndarray) -> np.ndarray:
     """(T, n+2, d) points to draw an arm through: the base, then the n+1 frame origins."""
     frames = _padded(_fk, chain, q)
-    if chain.planar:
-        pos, base = frames[..., :2], np.asarray(chain.base)[:2]
-    else:
-        pos, base = frames[..., :3, 3], np.zeros(3)
+    pos, base = np.asarray(chain.position(frames)), chain.base_position()
     base = np.broadcast_to(base, (*pos.shape[:-2], 1, pos.shape[-1]))
     return np.concatenate([base, pos], axis=-2)
 

@@ -3,9 +3,9 @@
 Importing this module loads MuJoCo and MJX (``import jaxkin`` alone does not).
 """
 
-from ._hardware import replay_hebi as replay_hebi
+from .._hw.hebi import replay_hebi as replay_hebi
+from ..traj._log import Replay as Replay
 from ._replay import replay as replay
-from ._replay_result import Replay as Replay
 from ._waypoints import play_through_workspace_waypoints as play_through_workspace_waypoints
 from ._waypoints import repeat_waypoints as repeat_waypoints
 from ._waypoints import rest_configuration as rest_configuration

@@ -10,11 +10,11 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
-from .._kinematics import _check_chain as check_chain
+from .._model.chain import check_chain
+from ..traj._log import Replay
 from ..traj._trajectory import Trajectory
 from . import _controllers as ctl
 from ._model import arm_model, import_mjx
-from ._replay_result import Replay
 
 #: seconds, the longest physics step that the default number of substeps allows
 MAX_PHYSICS_DT = 0.002
@@ -52,7 +52,7 @@ def replay(
 
     **Arguments:**
 
-    - `chain`: a `PlanarChain` (simulated as built by `jaxkin.sim._model.planar_mjcf`:
+    - `chain`: a `PlanarChain` (simulated as built by `jaxkin._model.mjcf.planar_mjcf`:
       uniform rods of `link_masses`, point masses `joint_masses` and `ee_mass`, joint
       damping 0.1 N m s/rad, armature 1e-3 kg m^2, an arm in the x-y plane) or a chain
       from `jk.load` (the file's own model, its actuators replaced by torque motors).
@@ -289,10 +289,7 @@ def _index(idx):
 
 def _ee(chain, q):
     """(..., d) end-effector positions from the chain's own kinematics."""
-    frames = chain._frames(q)
-    if chain.planar:
-        return frames[..., -1, :2]
-    return frames[..., -1, :3, 3]
+    return chain.position(chain._end_effector(q))
 
 
 # -- host-side checks ------------------------------------------------------------------------
@@ -300,8 +297,6 @@ def _ee(chain, q):
 
 def _check_simulated_chain(chain):
     check_chain(chain)
-    if not chain.planar and not getattr(chain, "source", ""):
-        raise JaxkinError("chain: a spatial chain must come from jk.load (it keeps no model)")
     leaves = jax.tree_util.tree_leaves(chain)
     if any(map(v.is_tracer, leaves)):
         raise JaxkinError("chain: replay builds a MuJoCo model from it, so it must be concrete")

@@ -19,10 +19,10 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
-from .._kinematics import _check_chain
-from . import _hardware
+from .._hw import hebi
+from .._model.chain import check_chain
 
-#: options of the HEBI player (use_simulator=False); see `_hardware`
+#: options of the HEBI player (use_simulator=False); see `jaxkin._hw.hebi`
 _HARDWARE_OPTIONS = ("family", "names", "timeout", "max_start_error")
 #: builder arguments these functions set themselves
 _FIXED = ("segment_duration", "start", "q_start", "full_output")
@@ -46,7 +46,7 @@ def rest_configuration(chain):
 
     **Returns:** (n,) array.
     """
-    _check_chain(chain)
+    check_chain(chain)
     refs = getattr(chain, "refs", None)
     limits = jnp.asarray(chain.limits)
     q = jnp.zeros(chain.dof, limits.dtype) if refs is None else jnp.asarray(refs, limits.dtype)
@@ -115,16 +115,16 @@ def _run(chain, build, start, use_simulator: bool, play_kw: dict):
             start = rest_configuration(chain)
         return replay(chain, build(start), **play_kw)
     hw = dict(play_kw)
-    max_start_error = hw.pop("max_start_error", _hardware.MAX_START_ERROR)
-    group = _hardware.connect(
+    max_start_error = hw.pop("max_start_error", hebi.MAX_START_ERROR)
+    group = hebi.connect(
         hw.get("family"),
         hw.get("names"),
-        timeout=hw.get("timeout", _hardware.LOOKUP_TIMEOUT),
+        timeout=hw.get("timeout", hebi.LOOKUP_TIMEOUT),
         dof=chain.dof,
     )
     if start is None:
-        start = _hardware.current_position(group)
-    return _hardware.play(chain, build(start), group, max_start_error=max_start_error)
+        start = hebi.current_position(group)
+    return hebi.play(chain, build(start), group, max_start_error=max_start_error)
 
 
 def repeat_waypoints(chain, waypoints, segment_duration=2.0, use_simulator=True, start=None, **kw):
@@ -156,7 +156,7 @@ def repeat_waypoints(chain, waypoints, segment_duration=2.0, use_simulator=True,
 
     A `Replay` of the whole motion.
     """
-    _check_chain(chain)
+    check_chain(chain)
     waypoints = _points(waypoints, "waypoints", (chain.dof,), "(one row per waypoint)")
     start = _start(chain, start)
     from ..traj import through_waypoints
@@ -180,7 +180,7 @@ def _concat(first, rest):
 
 def _approach_then_draw(chain, points, q0, segment_duration, traj_kw):
     """A joint-space move from q0 to IK(points[0]), then straight segments through the rest."""
-    from .._ik import ik
+    from .._ik.api import ik
     from ..traj import through_waypoints, through_workspace_points
 
     ik_names = _keyword_only(ik)
@@ -235,17 +235,15 @@ def play_through_workspace_waypoints(
 
     A `Replay` of the whole motion; ``ee_cmd`` passes through every point.
     """
-    _check_chain(chain)
-    if chain.planar:
-        points = _points(points, "points", (2, 3), "(one position or [x, y, theta] per row)")
-    else:
-        points = v.as_float(points, "points")
-        if not (points.ndim == 2 and points.shape[1] == 3) and points.shape[1:] != (4, 4):
-            raise JaxkinError(
-                "points: expected shape (W, 3) positions or (W, 4, 4) poses, got shape "
-                f"{tuple(points.shape)}"
-            )
-        v.check_finite(points, "points")
+    check_chain(chain)
+    points = v.as_float(points, "points")
+    _, tail = chain.target_kind(points, "points")
+    if points.ndim != 1 + tail or points.shape[0] < 1:
+        raise JaxkinError(
+            "points: expected one or more targets, one per row (W, ...), got shape "
+            f"{tuple(points.shape)}"
+        )
+    v.check_finite(points, "points")
     if approach not in ("joint", "workspace"):
         raise JaxkinError(f"approach: expected 'joint' or 'workspace', got {v.describe(approach)}")
     start = _start(chain, start)

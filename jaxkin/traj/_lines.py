@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
-from .._kinematics import _check_chain
+from .._model.chain import check_chain
 from . import _workspace as ws
 
 
@@ -125,7 +125,7 @@ def linear_workspace(chain, q_start, goal, steps, *, full_output=False, **ik_opt
     **Returns:** Q (..., steps, n); with ``full_output=True``, ``(Q, IKResult)`` with the
     result fields of shape (..., steps).
     """
-    _check_chain(chain)
+    check_chain(chain)
     steps = check_steps(steps)
     q_start = v.joint_config(chain, q_start, "q_start")
     goal = v.as_float(goal, "goal")

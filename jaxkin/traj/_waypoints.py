@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
-from .._kinematics import _check_chain
+from .._model.chain import check_chain
 from . import _profiles as pr
 from . import _workspace as ws
 from ._lines import broadcast_batch, raise_unreached
@@ -204,7 +204,7 @@ def through_workspace_points(
     **Returns:** a `Trajectory` (`t (..., T)`, `q`, `qd`, `qdd` (..., T, n)); with
     ``full_output=True``, ``(Trajectory, IKResult)``.
     """
-    _check_chain(chain)
+    check_chain(chain)
     profile, blend = _check_profile_args(profile, blend)
     q_start = v.joint_config(chain, q_start, "q_start")
     pts = v.as_float(points, "points")

@@ -13,6 +13,28 @@ def vee(w):
     )
 
 
+def _hat(w):
+    z = jnp.zeros_like(w[..., 0])
+    rows = [
+        jnp.stack([z, -w[..., 2], w[..., 1]], -1),
+        jnp.stack([w[..., 2], z, -w[..., 0]], -1),
+        jnp.stack([-w[..., 1], w[..., 0], z], -1),
+    ]
+    return jnp.stack(rows, -2)
+
+
+def exp(w):
+    """(..., 3) rotation vectors -> (..., 3, 3) rotations (Rodrigues), finite gradients at 0."""
+    th2 = jnp.sum(w * w, -1)
+    small = th2 < jnp.finfo(w.dtype).eps
+    th = jnp.sqrt(jnp.where(small, 1.0, th2))
+    a = jnp.where(small, 1.0 - th2 / 6.0, jnp.sin(th) / th)
+    b = jnp.where(small, 0.5 - th2 / 24.0, (1.0 - jnp.cos(th)) / jnp.where(small, 1.0, th2))
+    k = _hat(w)
+    eye = jnp.eye(3, dtype=w.dtype)
+    return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+
+
 def log(rot):
     """The rotation vector (axis times angle, |.| in [0, pi]) of (..., 3, 3) rotations.
 

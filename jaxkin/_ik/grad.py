@@ -21,8 +21,9 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from ._linalg import spd_solve
+from .._math.linalg import damped_pinv
 
 
 @partial(jax.custom_jvp, nondiff_argnums=(0, 1))
@@ -90,7 +91,7 @@ def _implicit_jvp(error, limited, primals, tangents):
     # the derivative near the singular configurations of unreachable targets
     eps = jnp.finfo(dt).eps
     rel = jnp.where(converged, 16 * eps, jnp.sqrt(eps)).astype(dt)
-    dq_free = -damped_pinv(a, b, rel)
+    dq_free = -damped_pinv(a, b, rel, _floor(a.dtype))
     de = b + jnp.sum(a * dq_free[:, None, :], -1)
     dq = jnp.where(pinned, dq_pin, dq_free)
     dq = jnp.where(ok[:, None], dq, 0.0)
@@ -105,25 +106,6 @@ def _stand_in(target):
     return jnp.zeros_like(target)
 
 
-def damped_pinv(a, b, rel):
-    """x = (A^T A + mu I)^-1 A^T b for (B, m, n), (B, m), mu = rel |A|_F^2 / min(m, n).
-
-    Solves the smaller system: n x n when n <= m, else A^T (A A^T + mu I)^-1 b (equal by
-    the push-through identity). Batched broadcast products and an unrolled Cholesky
-    (tiny batched `dot`s and LAPACK calls are slow on CPU).
-    """
-    m, n = a.shape[-2:]
-    if n <= m:
-        gram = jnp.sum(a[:, :, :, None] * a[:, :, None, :], 1)  # A^T A (B, n, n)
-        return spd_solve(_damp(gram, rel), jnp.sum(a * b[:, :, None], 1))
-    gram = jnp.sum(a[:, :, None, :] * a[:, None, :, :], -1)  # A A^T (B, m, m)
-    y = spd_solve(_damp(gram, rel), b)
-    return jnp.sum(a * y[:, :, None], 1)
-
-
-def _damp(gram, rel):
-    k = gram.shape[-1]
-    scale = jnp.trace(gram, axis1=-2, axis2=-1) / k
-    # the floor keeps a zero Jacobian (every joint pinned) finite in both modes
-    mu = rel * scale + jnp.sqrt(jnp.finfo(gram.dtype).tiny)
-    return gram + mu[:, None, None] * jnp.eye(k, dtype=gram.dtype)
+def _floor(dtype) -> float:
+    """The damping's floor: keeps a zero Jacobian (every joint pinned) finite in both modes."""
+    return float(np.sqrt(np.finfo(dtype).tiny))

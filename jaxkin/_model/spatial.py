@@ -22,11 +22,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._errors import JaxkinError
+from .. import _validate as v
+from .._errors import JaxkinError
+from .._math.so3 import exp as so3_exp
+from .._math.so3 import log as so3_log
+from .._math.so3 import vee
+from .._math.trig import sincos
+from .chain import Chain
 
 
 @dataclasses.dataclass(frozen=True)
-class SpatialChain:
+class SpatialChain(Chain):
     """A spatial serial chain (a pytree: names and joint types static, geometry arrays).
 
     Attributes (n joints):
@@ -41,6 +47,9 @@ class SpatialChain:
         joint_names, frame_bodies: names of the joints and of the body of each frame.
         ee, base: the names given to `jk.load`.
         source: the model's file path or XML text (used by the simulator).
+        unroll: how much of the joint scan to unroll (`scan_unroll`; static, so part of
+            the compile key); None: by the backend. For experiments
+            (``dataclasses.replace(chain, unroll=True)``).
     """
 
     A_rot: jax.Array
@@ -54,18 +63,15 @@ class SpatialChain:
     ee: str = dataclasses.field(metadata={"static": True}, default="")
     base: str = dataclasses.field(metadata={"static": True}, default="")
     source: str = dataclasses.field(metadata={"static": True}, default="", repr=False)
+    unroll: int | bool | None = dataclasses.field(
+        metadata={"static": True}, default=None, repr=False
+    )
 
-    planar = False
-    #: length of a twist / Jacobian row block: (vx, vy, vz, wx, wy, wz)
+    #: rows of a twist / Jacobian block: (vx, vy, vz, wx, wy, wz)
     task_dim = 6
-
-    @property
-    def dof(self) -> int:
-        return len(self.joints)
-
-    @property
-    def revolute(self) -> np.ndarray:
-        return np.array([j == "R" for j in self.joints])
+    position_dim = 3
+    pose_shape = (4, 4)
+    wrench_sizes = (3, 6)
 
     def __repr__(self) -> str:
         return (
@@ -96,11 +102,93 @@ class SpatialChain:
         pose = _homogeneous(ee)
         return _batch_first(pose, q.shape[:-1]), _batch_first(jac, q.shape[:-1])
 
+    # -- the rest of the chain interface (`jaxkin._model.chain.Chain`) ---------------------
+
+    def position(self, pose):
+        return pose[..., :3, 3]
+
+    def base_position(self) -> np.ndarray:
+        return np.zeros(3)
+
+    def twist_rows(self, pose, dpose):
+        rot = pose[..., :3, :3]
+        w = dpose[..., :3, :3] @ jnp.swapaxes(rot, -1, -2)  # skew(omega) for an exact derivative
+        return jnp.concatenate([dpose[..., :3, 3], vee(w)], -1)
+
+    def target_kind(self, target, name="target"):
+        if target.ndim >= 2 and target.shape[-2:] == (4, 4):
+            return "pose", 2
+        if target.ndim >= 1 and target.shape[-1] == 3:
+            return "position", 1
+        raise JaxkinError(
+            f"{name}: expected shape (..., 3) (a position) or (..., 4, 4) (a homogeneous "
+            f"pose) for a spatial chain, got shape {tuple(target.shape)}"
+        )
+
+    def check_target(self, target, kind, name="target"):
+        if kind == "pose":
+            _check_rigid(target, name)
+
+    def target_error(self, kind, target, pose):
+        pos_err = (
+            target[..., :3, 3] - pose[..., :3, 3] if kind == "pose" else target - pose[..., :3, 3]
+        )
+        if kind == "position":
+            return pos_err
+        # R_target R^T as a broadcast product (batched tiny `dot`s are slow on CPU)
+        rel = jnp.sum(target[..., :3, None, :3] * pose[..., None, :3, :3], -1)
+        return jnp.concatenate([pos_err, so3_log(rel)], -1)
+
+    def interpolate(self, kind, a, b, s):
+        if kind == "position":
+            return (1.0 - s) * a + s * b  # exact at both ends
+        # the geodesic R(s) = exp(s phi) R_a, phi = log(R_b R_a^T) (world frame)
+        phi = so3_log(b[:3, :3] @ a[:3, :3].T)
+        rot = jnp.where(s >= 1.0, b[:3, :3], so3_exp(s * phi) @ a[:3, :3])
+        pos = (1.0 - s) * a[:3, 3] + s * b[:3, 3]
+        return jnp.concatenate([jnp.concatenate([rot, pos[:, None]], 1), b[3:]], 0)
+
+    def path_tangent(self, kind, a, b):
+        if kind == "position":
+            return b - a
+        phi = so3_log(b[:3, :3] @ a[:3, :3].T)
+        return jnp.concatenate([b[:3, 3] - a[:3, 3], phi])
+
+    def reach(self):
+        return jnp.maximum(jnp.sum(jnp.linalg.norm(self.A_pos, axis=-1)), 1.0)
+
+    def mujoco_model(self, *, gravity=True, torque_limit=None):
+        from .mjcf import loaded_model
+
+        model = loaded_model(self, gravity=gravity, torque_limit=torque_limit)
+        return model, list(self.joint_names)
+
+
+def _check_rigid(target, name):
+    """(..., 4, 4) spatial pose targets must be rigid transforms (where finite and concrete:
+    a NaN target is left to come back with success=False)."""
+    if v.is_tracer(target) or not target.size:
+        return
+    t = np.asarray(target, np.float64).reshape(-1, 4, 4)
+    t = t[np.all(np.isfinite(t), axis=(-2, -1))]
+    if not len(t):
+        return
+    tol = 1e-3 if np.dtype(target.dtype).itemsize < 8 else 1e-6
+    r = t[:, :3, :3]
+    ortho = float(np.abs(np.swapaxes(r, -1, -2) @ r - np.eye(3)).max())
+    last = float(np.abs(t[:, 3] - [0.0, 0.0, 0.0, 1.0]).max())
+    if ortho > tol or last > tol or np.any(np.linalg.det(r) < 0):
+        raise JaxkinError(
+            f"{name}: expected (..., 4, 4) rigid transforms (an orthonormal rotation with "
+            f"det +1 and last row (0, 0, 0, 1)), got max |R^T R - I| = {ortho:.3g}, "
+            f"max |last row - (0, 0, 0, 1)| = {last:.3g}"
+        )
+
 
 jax.tree_util.register_dataclass(
     SpatialChain,
     data_fields=["A_rot", "A_pos", "axes", "refs", "limits"],
-    meta_fields=["joints", "joint_names", "frame_bodies", "ee", "base", "source"],
+    meta_fields=["joints", "joint_names", "frame_bodies", "ee", "base", "source", "unroll"],
 )
 
 
@@ -135,74 +223,6 @@ def _compose(x, t):
     """
     last = _at(x, 3, 1, keep=True) * _unit_row(x.dtype)
     return sum(_at(x, m, 1, keep=True) * _at(t, m, 0, keep=True) for m in range(3)) + last
-
-
-@jax.custom_jvp
-def _sincos(x):
-    """(sin x, cos x), vectorizable: XLA's CPU backend calls scalar libm for jnp.sin/cos.
-
-    Cody-Waite reduction by pi/2, then Cephes' minimax polynomials on [-pi/4, pi/4].
-    Measured against long-double references: within 1.6 ulp for |x| < 7, and an
-    absolute error under 0.8 eps (float eps) for |x| < 1e4 (float32) or 1e6 (float64).
-    The derivative is defined as (cos x, -sin x) of the same values.
-    """
-    k = jnp.round(x * (2 / np.pi))
-    if x.dtype == jnp.float32:
-        r = ((x - k * 1.5703125) - k * 4.837512969970703125e-4) - k * 7.54978995489188216e-8
-        z = r * r
-        s = r + r * z * (-1.6666654611e-1 + z * (8.3321608736e-3 + z * -1.9515295891e-4))
-        c = (1.0 - 0.5 * z) + z * z * (
-            4.166664568298827e-2 + z * (-1.388731625493765e-3 + z * 2.443315711809948e-5)
-        )
-    else:
-        r = (x - k * 1.57079632673412561417) - k * 6.07710050650619224932e-11
-        z = r * r
-        s = r + r * z * (
-            -1.66666666666666307295e-1
-            + z
-            * (
-                8.33333333332211858878e-3
-                + z
-                * (
-                    -1.98412698295895385996e-4
-                    + z
-                    * (
-                        2.75573136213857245213e-6
-                        + z * (-2.50507477628578072866e-8 + z * 1.58962301576546568060e-10)
-                    )
-                )
-            )
-        )
-        c = (1.0 - 0.5 * z) + z * z * (
-            4.16666666666665929218e-2
-            + z
-            * (
-                -1.38888888888730564116e-3
-                + z
-                * (
-                    2.48015872888517045348e-5
-                    + z
-                    * (
-                        -2.75573141792967388112e-7
-                        + z * (2.08757008419747316778e-9 + z * -1.13585365213876817300e-11)
-                    )
-                )
-            )
-        )
-    quadrant = k.astype(jnp.int32) & 3
-    odd = (quadrant & 1) == 1
-    sin = jnp.where(odd, c, s)
-    cos = jnp.where(odd, s, c)
-    return jnp.where(quadrant >= 2, -sin, sin), jnp.where(
-        (quadrant == 1) | (quadrant == 2), -cos, cos
-    )
-
-
-@_sincos.defjvp
-def _sincos_jvp(primals, tangents):
-    (x,), (dx,) = primals, tangents
-    s, c = _sincos(x)
-    return (s, c), (c * dx, -s * dx)
 
 
 def _joint_constants(chain, dt):
@@ -251,16 +271,13 @@ def _geometric_jacobian(chain, lines, points, first):
     return jnp.stack(rows, 1)
 
 
-#: steps of the joint scan unrolled into one loop iteration (1: none; True: all; None: by
-#: the default backend: none on a CPU (see `_spatial_frames`), all on an accelerator, where
-#: every loop step costs kernel launches and unrolled steps fuse into one kernel; measured
-#: in bench/README.md, "On a GPU"). Read at trace time, so bench/ can compare settings.
-_SCAN_UNROLL = None
-
-
-def _scan_unroll():
-    if _SCAN_UNROLL is not None:
-        return _SCAN_UNROLL
+def scan_unroll(chain) -> int | bool:
+    """Steps of the joint scan unrolled into one loop iteration: the chain's ``unroll``
+    (1: none; True: all), or by the default backend: none on a CPU (see
+    `_spatial_frames`), all on an accelerator, where every loop step costs kernel launches
+    and unrolled steps fuse into one kernel (measured in bench/README.md, "On a GPU")."""
+    if chain.unroll is not None:
+        return chain.unroll
     return 1 if jax.default_backend() == "cpu" else True
 
 
@@ -282,7 +299,7 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     re-ran the whole chain, and sin/cos ran once per matrix entry), which made the
     Panda's pose and Jacobian 10-20x slower at batch 1e3-1e4 and its compile 3-5x
     longer (``bench/bench_kernels.py``). Each step is one elementwise loop over (3, 4, B) rows.
-    On an accelerator the scan is unrolled (`_scan_unroll`): there each loop step costs
+    On an accelerator the scan is unrolled (`scan_unroll`): there each loop step costs
     kernel launches, and the Panda's IK at batch 2000 took 6.9 ms unrolled against 7.8 ms
     as a loop on an H200 (the same at 1e6; bench/README.md, "On a GPU").
     """
@@ -303,7 +320,7 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     size = theta.shape[1]
     a_pos = chain.A_pos.astype(dt)
     table, w = _joint_constants(chain, dt)
-    sin, cos = _sincos(theta)  # once for all joints, stored: not recomputed per entry
+    sin, cos = sincos(theta)  # once for all joints, stored: not recomputed per entry
     slides = "P" in chain.joints
 
     def step(x, xs):
@@ -329,6 +346,6 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     if "lines" in out:
         xs["axis"] = chain.axes.astype(dt)
     x0 = jnp.broadcast_to(np.eye(3, 4, dtype=dt)[..., None], (3, 4, size))
-    x, ys = jax.lax.scan(step, x0, xs, unroll=_scan_unroll())
+    x, ys = jax.lax.scan(step, x0, xs, unroll=scan_unroll(chain))
     end = jnp.concatenate([chain.A_rot[n].astype(dt), a_pos[n][:, None]], 1)
     return ys, _compose(x, end[..., None])

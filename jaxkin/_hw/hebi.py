@@ -22,8 +22,9 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
-from .._kinematics import _check_chain, end_effector
-from ._replay_result import Replay
+from .._kinematics import end_effector
+from .._model.chain import check_chain
+from ..traj._log import Replay
 
 #: seconds to wait for the modules to answer the lookup, by default
 LOOKUP_TIMEOUT = 5.0
@@ -134,8 +135,7 @@ def current_position(group, *, timeout=1.0):
 
 
 def _ee_position(chain, q):
-    pose = end_effector(chain, q)
-    return pose[..., :2] if chain.planar else pose[..., :3, 3]
+    return chain.position(end_effector(chain, q))
 
 
 def play(chain, trajectory, group, *, max_start_error=MAX_START_ERROR):
@@ -221,6 +221,6 @@ def replay_hebi(
 
     A `Replay`, like `jk.sim.replay`'s (tau is the measured effort).
     """
-    _check_chain(chain)
+    check_chain(chain)
     group = connect(family, names, timeout=timeout, dof=chain.dof)
     return play(chain, trajectory, group, max_start_error=max_start_error)

@@ -3,7 +3,7 @@
 Every (target, seed) pair is an item. A kernel program takes a block of items (one per
 GPU thread) and runs all their iterations in registers: forward kinematics, Jacobian,
 residual, the damped solve, the active set at the joint limits, the accept test; it
-writes only each item's answer. The XLA program of `jaxkin._ik._queue` runs the same
+writes only each item's answer. The XLA program of `jaxkin._ik.queue` runs the same
 iteration as many fused kernels per loop step (121 in the CPU's optimized program), each
 reading and writing its intermediates in memory, plus a device-to-host read of the
 loop's condition per step; here a whole solve is one launch (on an H100, 13x faster at
@@ -12,7 +12,7 @@ loop's condition per step; here a whole solve is one launch (on an H100, 13x fas
 The algorithm is `_queue`'s for an item with one seed: start at the seed (projected into
 the limits), take up to `max_iters` LM steps, stop at convergence, at a local minimum
 (damping above 1e10) or when the cost stops decreasing; the accepted point is always the
-best one seen. `_ik._solve` then picks, per target, the first seed that converged (else
+best one seen. `jaxkin._ik.solve` then picks, per target, the first seed that converged (else
 the one of least cost), as for seeds run side by side in XLA.
 
 Everything is written on lists of per-item vectors (``(block,)`` arrays), so the same
@@ -21,19 +21,12 @@ functions run inside the kernel and, for the tests, as plain jax code on whole b
 
 from __future__ import annotations
 
-import os
-
 import jax
 import jax.numpy as jnp
 
-from ._errors import JaxkinError
-from ._linalg import spd_solve_entries
-from ._so3 import log_entries
-from ._spatial import _joint_constants
-
-#: items per kernel program (one per thread of `_WARPS` warps); read at trace time
-_BLOCK = 128
-_WARPS = 4
+from .._math.so3 import log_entries
+from .._model.spatial import SpatialChain, _joint_constants
+from . import lm
 
 # layout of the constants vector: per joint, the table c1, c0, c2 (27), the fixed shift
 # (3), the slide direction w (3), the axis (3), the reference (1), the limits (2)
@@ -114,7 +107,7 @@ def pose_jacobian(c, joints, q):
 
 
 def residual(c, joints, kind, t, q):
-    """(e, jac) as `jaxkin._ik.residual`: t is 3 position vectors, or 12 pose entries
+    """(e, jac) as `jaxkin._ik.residual.residual`: t is 3 position vectors, or 12 pose entries
     (the rows [R | p] of the target, row-major)."""
     (rot, pos), jac = pose_jacobian(c, joints, q)
     if kind == "position":
@@ -132,10 +125,10 @@ def _where(mask, new, old):
 def solve_items(c, joints, kind, limits, t, q0, recheck=True, held_by="step"):
     """Solve items: `t` target vectors, `q0` seed vectors (n). Returns (q, e, iterations).
 
-    `c(i)` gives the constants (`constants`). Each item runs `_ik._queue`'s LM iteration
+    `c(i)` gives the constants (`constants`). Each item runs `jaxkin._ik.queue`'s LM iteration
     on its own seed; the loop stops when no item is active. `recheck`: evaluate the
     residual again at the answer (see below; not needed inside one GPU kernel).
-    `held_by`: what the active set tests (`jaxkin._ik._HELD_BY`, an experiment).
+    `held_by`: what the active set tests (`jaxkin._ik.config.Settings`, an experiment).
     """
     n = len(joints)
     dt = jnp.result_type(q0[0])
@@ -160,37 +153,26 @@ def solve_items(c, joints, kind, limits, t, q0, recheck=True, held_by="step"):
             ok = ok & (jnp.sqrt(sum(ei * ei for ei in e[npos:])) <= tol_rot)
         return ok
 
-    def lm_step(jac, e, lam):
-        # dq = J^T (J J^T + lam s I)^-1 e, s the mean eigenvalue of J J^T (as `_queue`)
-        m = len(e)
-        a = [[sum(jac[i][k] * jac[j][k] for k in range(n)) for j in range(i + 1)]
-             for i in range(m)]  # fmt: skip
-        damp = lam * (sum(a[i][i] for i in range(m)) / m + eps)
-        for i in range(m):
-            a[i][i] = a[i][i] + damp
-        y = spd_solve_entries(a, e)
-        return [sum(jac[i][k] * y[i] for i in range(m)) for k in range(n)]
-
     def propose(q, e, jac, lam):
         if not limits:
-            return lm_step(jac, e, lam)
-        if held_by == "gradient":  # the descent direction J^T e: one solve less
-            dq = [sum(jac[i][k] * e[i] for i in range(len(e))) for k in range(n)]
-        else:
-            dq = lm_step(jac, e, lam)
-        # the active set: joints at a limit that the step pushes outwards are held
-        held = [((q[k] <= lo[k]) & (dq[k] < 0)) | ((q[k] >= hi[k]) & (dq[k] > 0))
-                for k in range(n)]  # fmt: skip
-        free_jac = [[jnp.where(held[k], 0.0, row[k]) for k in range(n)] for row in jac]
-        free = lm_step(free_jac, e, lam)
-        return [jnp.where(held[k], 0.0, free[k]) for k in range(n)]
+            return lm.propose(jac, e, lam, eps)
+        return lm.propose(jac, e, lam, eps, q, lo, hi, held_by)
 
     # the items start unevaluated and evaluate their seeds in the loop's first step, so
     # the kinematics appear once in the kernel (its compile time grows with its size)
     zeros = jnp.zeros_like(q0[0])
     e = [zeros] * (3 if kind == "position" else 6)
     one = jnp.ones_like(zeros, jnp.int32)
-    state = (q0, e, [[zeros] * n for _ in e], zeros + jnp.inf, zeros + 1e-2, one, one, 0 * one)
+    state = (
+        q0,
+        e,
+        [[zeros] * n for _ in e],
+        zeros + jnp.inf,
+        zeros + lm.LAM_START,
+        one,
+        one,
+        0 * one,
+    )
 
     def body(s):
         q, e, jac, h, lam, fresh, active, it = s
@@ -200,14 +182,14 @@ def solve_items(c, joints, kind, limits, t, q0, recheck=True, held_by="step"):
         e_try, jac_try, h_try = evaluate(q_try)
         better = h_try < h  # False for NaN
         accept = (better | fresh) & active
-        lam = jnp.where(fresh, 1e-2, jnp.where(better, jnp.maximum(lam * 0.3, 1e-9), lam * 4.0))
-        flat = better & ~fresh & (jnp.abs(h - h_try) <= 1e-12 * h)
+        lam = lm.damping(lam, better, fresh)
+        stalled = ~fresh & lm.stalled(lam, better, h, h_try)
         q = _where(accept, q_try, q)
         e = _where(accept, e_try, e)
         jac = [_where(accept, new, old) for new, old in zip(jac_try, jac, strict=True)]
         h = jnp.where(accept, h_try, h)
         it = it + (active & ~fresh).astype(jnp.int32)
-        go = active & ~converged(e) & ~flat & (lam <= 1e10) & (it < max_iters)
+        go = active & ~converged(e) & ~stalled & (it < max_iters)
         return q, e, jac, h, lam, 0 * it, go.astype(jnp.int32), it
 
     def busy(s):
@@ -223,9 +205,10 @@ def solve_items(c, joints, kind, limits, t, q0, recheck=True, held_by="step"):
     return q, e, it
 
 
-def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=False, held_by="step"):
+def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=False):
     """All seeds of all targets as items of one kernel: target (B, ...), seeds (B, S, n).
 
+    `opts.settings` gives the block (items per program, one per thread) and the warps.
     Returns (q (B, S, n), e (B, S, m), iterations (B, S)).
     """
     from jax.experimental import pallas as pl  # only where the kernel runs
@@ -233,7 +216,7 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
     size, n_seeds, n = seeds.shape
     dt = seeds.dtype
     m = 3 if opts.kind == "position" else 6
-    blk = _BLOCK
+    blk = opts.settings.block
     blocks = -(-size // blk)
     pad = blocks * blk - size
     # component-major: the batch last, so that each row of a block is one vector
@@ -243,6 +226,7 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
     s = s.reshape(n_seeds * n, blocks * blk)
     consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
     joints, kind, limits = chain.joints, opts.kind, opts.limits
+    held_by = opts.settings.held_by
 
     def kernel(c_ref, t_ref, s_ref, q_ref, e_ref, it_ref):
         values = [c_ref[i] for i in range(consts.shape[0])]  # loaded once, not per step
@@ -261,7 +245,7 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
     if not interpret:
         from jax.experimental.pallas import triton as plt
 
-        params["compiler_params"] = plt.CompilerParams(num_warps=_WARPS, num_stages=1)
+        params["compiler_params"] = plt.CompilerParams(num_warps=opts.settings.warps, num_stages=1)
     q, e, it = pl.pallas_call(
         kernel,
         grid=(n_seeds, blocks),
@@ -288,21 +272,15 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
     return q, e, it[:, :size].T
 
 
-def available(opts, chain, force=None) -> bool:
-    """Whether the fused kernel serves this solve: LM on a spatial chain, on one NVIDIA
-    GPU that Pallas' Triton backend supports (compute capability 8.0, Ampere, or newer).
-    `force`: True anywhere it applies, False never, None by the device and by the
-    environment variable ``JAXKIN_IK_KERNEL`` (``"xla"``: never; unset or ``"auto"``:
-    by the device)."""
-    if opts.method != "lm" or chain.planar or opts.fixed_step or force is False:
+def available(method, fixed_step, chain, kernel=None) -> bool:
+    """Whether the fused kernel serves this solve. It applies to LM on a spatial chain;
+    `kernel` (`jaxkin._ik.config.Settings.kernel`): "fused" wherever it applies, "xla"
+    never, None where it applies and the device is one NVIDIA GPU that Pallas' Triton
+    backend supports (compute capability 8.0, Ampere, or newer)."""
+    if method != "lm" or fixed_step or not isinstance(chain, SpatialChain) or kernel == "xla":
         return False
-    if force:
+    if kernel == "fused":
         return True
-    choice = os.environ.get("JAXKIN_IK_KERNEL", "auto").strip().lower()
-    if choice not in ("auto", "xla"):
-        raise JaxkinError(f'JAXKIN_IK_KERNEL: expected "auto" or "xla", got {choice!r}')
-    if choice == "xla":
-        return False
     if jax.default_backend() != "gpu" or jax.device_count() != 1:
         return False
     return _capability() >= 8.0 and _triton()

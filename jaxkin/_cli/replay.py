@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from ._errors import JaxkinError
+from .._errors import JaxkinError
 
 CONTROLLERS = ("position", "computed_torque")
 
@@ -69,8 +69,8 @@ def _links(text, n):
 def run(args) -> int:
     import jax.numpy as jnp
 
-    from . import io, plot, sim
-    from ._planar import planar
+    from .. import io, plot, sim
+    from .._model.planar import planar
 
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise JaxkinError(f"--out: expected a folder, got the file {args.out!r}")

@@ -8,8 +8,8 @@ import xml.etree.ElementTree as ET
 import jax.numpy as jnp
 import numpy as np
 
-from ._errors import JaxkinError
-from ._spatial import SpatialChain
+from .._errors import JaxkinError
+from .spatial import SpatialChain
 
 # Lower bounds for the mass and inertia of moving bodies, applied only to a model that
 # MuJoCo would otherwise refuse: kinematics needs no mass.
@@ -17,12 +17,12 @@ _MIN_MASS = 1e-9  # kg
 _MIN_INERTIA = 1e-12  # kg m^2
 
 
-def _is_xml_text(s: str) -> bool:
+def is_xml_text(s: str) -> bool:
     # a byte-order mark may precede text read from a file
     return s.lstrip("\ufeff \t\r\n").startswith("<")
 
 
-def _prepare_urdf(root: ET.Element) -> str:
+def prepare_urdf(root: ET.Element) -> str:
     """URDF text that MuJoCo compiles for kinematics.
 
     Fixed links stay bodies of their own (``fusestatic="false"``) so that they can be
@@ -49,7 +49,7 @@ def compile_model(source: str):
 
     - `source`: a file path, or the XML text itself.
 
-    **Returns:** the compiled model. URDF goes through `_prepare_urdf` first; an MJCF
+    **Returns:** the compiled model. URDF goes through `prepare_urdf` first; an MJCF
     file compiles from its path, so that its includes and assets resolve. Moving bodies
     without mass or inertia, which MuJoCo refuses, get tiny ones (`_MIN_MASS`,
     `_MIN_INERTIA`); a model that compiles as it is stays untouched.
@@ -59,7 +59,7 @@ def compile_model(source: str):
     """
     import mujoco
 
-    if _is_xml_text(source):
+    if is_xml_text(source):
         text, path = source, None
     else:
         if not source.strip():
@@ -78,7 +78,7 @@ def compile_model(source: str):
     except ET.ParseError as exc:
         raise JaxkinError(f"path_or_xml: not well-formed XML ({exc})") from None
     if root.tag == "robot":
-        text, path = _prepare_urdf(root), None
+        text, path = prepare_urdf(root), None
     elif root.tag != "mujoco":
         raise JaxkinError(
             f"path_or_xml: expected an MJCF (<mujoco>) or URDF (<robot>) root element, "
@@ -169,7 +169,7 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
     if base is not None and not isinstance(base, str):
         raise JaxkinError(f"base: expected a body name (str) or None, got {type(base).__name__}")
     source = os.fsdecode(path_or_xml)
-    if not _is_xml_text(source) and os.path.isfile(source):
+    if not is_xml_text(source) and os.path.isfile(source):
         source = os.path.abspath(source)
     model = compile_model(source)
 

@@ -13,9 +13,9 @@ import os
 import jax.numpy as jnp
 import numpy as np
 
-from . import traj
-from ._demo import Context, Section, _dtype, _num, _sci, _vec
-from ._planar import planar
+from ... import traj
+from ..._model.planar import planar
+from .report import Context, Section, _dtype, _num, _sci, _vec
 
 RATE_HZ = 100.0
 SEGMENT_S = 2.0
@@ -59,7 +59,7 @@ def joint_line(ctx: Context) -> Section:
     tol = 10 * float(np.finfo(_dtype()).eps) * np.pi
     files: list[str] = []
     if ctx.out is not None:
-        from . import plot
+        from ... import plot
 
         t = np.arange(steps) / (steps - 1) * SEGMENT_S
         _save(ctx, plot.trajectory(arm, Q, t=t), "joint_line.png", files)
@@ -98,7 +98,7 @@ def workspace_line(ctx: Context) -> Section:
     ok = bool(np.all(res.success)) and off.max() <= tol and monotone and dq < 0.2
     files: list[str] = []
     if ctx.out is not None:
-        from . import plot
+        from ... import plot
 
         t = np.arange(steps) / (steps - 1) * SEGMENT_S
         _save(ctx, plot.trajectory(arm, Q, t=t), "workspace_line.png", files)
@@ -127,7 +127,7 @@ def workspace_line(ctx: Context) -> Section:
 
 def _peak_torque_move(profile: str):
     """The simulated 2-DOF arm's replay of one 1 s move under computed torque."""
-    from . import sim
+    from ... import sim
 
     arm = planar([1.0, 1.0])
     # one 1 s move of both joints, from hanging down to level, at 100 Hz
@@ -189,7 +189,7 @@ def profiles_and_torque(ctx: Context) -> Section:
 
 def teach_and_repeat(ctx: Context) -> Section:
     """The course's teach and repeat: joint waypoints replayed on the simulated 2-DOF arm."""
-    from . import io, plot, sim
+    from ... import io, plot, sim
 
     arm = planar([1.0, 1.0])
     way = np.asarray(io.sample_waypoints("house_2dof"), np.float64)
@@ -245,7 +245,7 @@ def teach_and_repeat(ctx: Context) -> Section:
 
 def drawing(ctx: Context) -> Section:
     """Drawing a star through workspace points on the simulated 2-DOF arm."""
-    from . import io, plot, sim
+    from ... import io, plot, sim
 
     arm = planar([1.0, 1.0])
     points = np.asarray(io.sample_waypoints("star_xy"), np.float64)

@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-from ._errors import JaxkinError
+from .._errors import JaxkinError
 
 FIELDS = ("q", "success", "pos_error", "rot_error", "iterations")
 _FORMAT = 1  # of the manifest and the chunk files
@@ -281,7 +281,7 @@ def run(args) -> int:
 
     import jaxkin as jk
 
-    from ._shard import _pad_rows, shard_batch
+    from .._shard import pad_rows, shard_batch
 
     chain = jk.load(args.model, ee=args.ee)
     kind = "position" if targets.ndim == 2 else "pose"
@@ -330,7 +330,7 @@ def run(args) -> int:
         if i in done:
             continue
         block = targets[i * chunk : (i + 1) * chunk].astype(dt)
-        block, _ = _pad_rows(block, chunk)
+        block, _ = pad_rows(block, chunk)
         res = solve(shard_batch(block) if devices > 1 else block, jax.random.fold_in(key, i))
         arrays = {name: _to_host(getattr(res, name))[: rows(i)] for name in FIELDS}
         if is_writer:

@@ -12,7 +12,7 @@ import os
 import subprocess
 import sys
 
-from ._errors import JaxkinError
+from .._errors import JaxkinError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -37,11 +37,11 @@ def _enable_compilation_cache() -> None:
 
 
 def _cmd_demo(args) -> int:
-    from . import _demo
+    from . import demo
 
     if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise JaxkinError(f"--out: expected a folder, got the file {args.out!r}")
-    sections = _demo.run(out=args.out, quick=args.quick)
+    sections = demo.run(out=args.out, quick=args.quick)
     return 0 if all(s.ok for s in sections) else 1
 
 
@@ -49,7 +49,7 @@ def _find_bench() -> str:
     """The repository's bench/ folder: in the current folder or one above it, else next to
     the package (an editable install). The installed package does not ship it."""
     here = os.path.abspath(os.getcwd())
-    candidates = [here, *_parents(here), os.path.dirname(os.path.dirname(__file__))]
+    candidates = [here, *_parents(here), _repo_root()]
     for root in candidates:
         folder = os.path.join(root, "bench")
         if os.path.isfile(os.path.join(folder, "_common.py")):
@@ -59,6 +59,11 @@ def _find_bench() -> str:
         "to the jaxkin package; the benchmarks live in the source repository: run this "
         "command from a checkout of it"
     )
+
+
+def _repo_root() -> str:
+    """The folder that holds the jaxkin package (a checkout's root for an editable install)."""
+    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def _parents(path):
@@ -113,7 +118,7 @@ def _parser() -> argparse.ArgumentParser:
         description="jaxkin: differentiable robot kinematics in JAX.",
         epilog="Run 'jaxkin COMMAND --help' for the options of a command.",
     )
-    from . import __version__
+    from .. import __version__
 
     parser.add_argument("--version", action="version", version=f"jaxkin {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -136,10 +141,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--quick", action="store_true", help="skip or shorten the slow parts")
     demo.set_defaults(func=_cmd_demo)
-    from . import _cli_ik, _cli_replay
+    from . import ik, replay
 
-    _cli_ik.add_parser(sub)
-    _cli_replay.add_parser(sub)
+    ik.add_parser(sub)
+    replay.add_parser(sub)
     bench = sub.add_parser(
         "bench",
         help="run the benchmark scripts in the repository's bench/ folder",

@@ -56,3 +56,27 @@ def spd_solve_entries(a, b):
             acc = acc - low[k][i] * x[k]
         x[i] = acc * inv[i]
     return x
+
+
+def damped_pinv(a, b, rel=0.0, floor=0.0):
+    """x = (A^T A + mu I)^-1 A^T b for a (..., m, n), b (..., m): the damped pseudo-inverse
+    applied to b, with mu = rel |A|_F^2 / min(m, n) + floor (0: the plain min-norm or
+    least-squares solution of a full-rank A).
+
+    Solves the smaller system: n x n when n <= m, else A^T (A A^T + mu I)^-1 b (equal by
+    the push-through identity). Broadcast products and the unrolled `spd_solve` (tiny
+    batched `dot`s and LAPACK calls are slow on CPU).
+    """
+    m, n = a.shape[-2:]
+    if n <= m:
+        gram = jnp.sum(a[..., :, :, None] * a[..., :, None, :], -3)  # A^T A (..., n, n)
+        return spd_solve(_damp(gram, rel, floor), jnp.sum(a * b[..., :, None], -2))
+    gram = jnp.sum(a[..., :, None, :] * a[..., None, :, :], -1)  # A A^T (..., m, m)
+    y = spd_solve(_damp(gram, rel, floor), b)
+    return jnp.sum(a * y[..., :, None], -2)
+
+
+def _damp(gram, rel, floor):
+    k = gram.shape[-1]
+    mu = rel * jnp.trace(gram, axis1=-2, axis2=-1) / k + floor
+    return gram + mu[..., None, None] * jnp.eye(k, dtype=gram.dtype)

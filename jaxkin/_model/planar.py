@@ -8,7 +8,7 @@ runs ``link_lengths[i]`` along the frame's x axis.
 The kernels need no 3x3 or 4x4 products and no scan: the frame angles are a
 running sum of the joint turns, the positions a running sum of link vectors,
 both taken as products with constant triangular matrices over a joint-major
-layout; sines and cosines come from the vectorizable `_spatial._sincos` (see
+layout; sines and cosines come from the vectorizable `jaxkin._math.trig.sincos` (see
 ``bench/bench_fk.py``).
 """
 
@@ -20,13 +20,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _validate as v
-from ._errors import JaxkinError
-from ._spatial import _sincos
+from .. import _validate as v
+from .._errors import JaxkinError
+from .._math.trig import sincos, wrap
+from .chain import Chain
 
 
 @dataclasses.dataclass(frozen=True)
-class PlanarChain:
+class PlanarChain(Chain):
     """A planar serial chain (a pytree: `joints` is static, the rest are arrays).
 
     Attributes (n joints):
@@ -48,18 +49,11 @@ class PlanarChain:
     ee_mass: jax.Array
     joints: str = dataclasses.field(metadata={"static": True}, default="")
 
-    planar = True
-    #: length of a pose error / Jacobian row block: (vx, vy, omega)
+    #: rows of a twist / Jacobian block: (vx, vy, omega)
     task_dim = 3
-
-    @property
-    def dof(self) -> int:
-        return len(self.joints)
-
-    @property
-    def revolute(self) -> np.ndarray:
-        """(n,) bool, True for R joints (static)."""
-        return np.array([j == "R" for j in self.joints])
+    position_dim = 2
+    pose_shape = (3,)
+    wrench_sizes = (2, 3)
 
     def __repr__(self) -> str:
         return f"PlanarChain(joints={self.joints!r}, link_lengths={np.asarray(self.link_lengths)})"
@@ -81,6 +75,59 @@ class PlanarChain:
         x, y, th = _planar_frames(self, q)
         pose = jnp.stack([x[-1], y[-1], th[-1]], -1)
         return pose, _frame_jacobian(self, x, y, th, self.dof)
+
+    # -- the rest of the chain interface (`jaxkin._model.chain.Chain`) ---------------------
+
+    def position(self, pose):
+        return pose[..., :2]
+
+    def base_position(self) -> np.ndarray:
+        return np.asarray(self.base)[:2]
+
+    def twist_rows(self, pose, dpose):
+        return dpose  # [x, y, theta] are the twist's own coordinates
+
+    def pose_difference(self, a, b):
+        d = a - b
+        return d.at[..., 2].set(wrap(d[..., 2]))
+
+    def target_kind(self, target, name="target"):
+        v.check_last_dim(target, name, (2, 3), "(a planar position (x, y) or pose (x, y, theta))")
+        return ("position" if target.shape[-1] == 2 else "pose"), 1
+
+    def target_error(self, kind, target, pose):
+        pos_err = target[..., :2] - pose[..., :2]
+        if kind == "position":
+            return pos_err
+        return jnp.concatenate([pos_err, wrap(target[..., 2] - pose[..., 2])[..., None]], -1)
+
+    def interpolate(self, kind, a, b, s):
+        if kind == "position":
+            return _lerp(a, b, s)
+        theta = a[2] + s * wrap(b[2] - a[2])  # the shorter way round
+        return jnp.concatenate([_lerp(a[:2], b[:2], s), theta[None]])
+
+    def path_tangent(self, kind, a, b):
+        if kind == "position":
+            return b - a
+        return jnp.concatenate([b[:2] - a[:2], wrap(b[2] - a[2])[None]])
+
+    def reach(self):
+        return jnp.maximum(jnp.sum(self.link_lengths), 1.0)
+
+    def mujoco_model(self, *, gravity=True, torque_limit=None):
+        import mujoco
+
+        from .mjcf import planar_mjcf
+
+        xml = planar_mjcf(self, gravity=gravity, torque_limit=torque_limit)
+        names = [f"joint{i + 1}" for i in range(self.dof)]
+        return mujoco.MjModel.from_xml_string(xml), names
+
+
+def _lerp(a, b, s):
+    # exact at both ends: s = 0 gives a, s = 1 gives b
+    return (1.0 - s) * a + s * b
 
 
 def _frame_jacobian(chain, x, y, th, i):
@@ -148,7 +195,7 @@ def _planar_frames(chain: PlanarChain, q):
     # contracting q's joint axis yields the joint-major (n, m) layout without a transpose
     th = jax.lax.dot_general(turns, qflat, (((1,), (1,)), ((), ())), precision=hi)
     th = th + column(base[..., 2:3] + jnp.cumsum(offsets, axis=-1))
-    s, c = _sincos(th)
+    s, c = sincos(th)
     # link i runs along frame i's x axis; a P joint also slides that far before it
     slide = rows(jnp.where(revolute, 0.0, q), n)
     reach = column(lengths) if revolute.all() else column(lengths) + slide

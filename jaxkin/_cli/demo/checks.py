@@ -1,29 +1,18 @@
-"""`jaxkin demo`: the course checks, printed and written to a markdown summary.
-
-Each section is one function ``section(ctx) -> Section``: it computes its numbers,
-compares them with an independent reference, and returns both the formatted table
-and the raw numbers (``Section.values``), so the command line, the summary file and
-the tests read the same figures. The kinematics sections are here; the motions
-(trajectories, the simulated arm, their pictures) are in `jaxkin._demo_motion`.
-``ctx.quick`` lets the long ones shrink, ``ctx.out`` is where they write files.
+"""`jaxkin demo`, the kinematics sections: rotation rows, Jacobian methods, sampled
+velocities, static torques, inverse kinematics (the motions are in `motion`).
 """
 
 from __future__ import annotations
-
-import dataclasses
-import os
-import sys
-from collections.abc import Callable
-from typing import Any, TextIO
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _kinematics as kin
-from . import analytic
-from ._ik import ik
-from ._planar import planar
+from ... import _kinematics as kin
+from ... import analytic
+from ..._ik.api import ik
+from ..._model.planar import planar
+from .report import Context, Section, _dtype, _eps, _num, _sci, _vec
 
 # One compiled function per public call: the demo then compiles a handful of
 # programs (cached on disk by the CLI) instead of dispatching hundreds of small ops.
@@ -31,49 +20,6 @@ _jacobians = jax.jit(kin.jacobians, static_argnames=("method",))
 _end_effector = jax.jit(kin.end_effector)
 _jacobian = jax.jit(kin.jacobian)
 _joint_torques = jax.jit(kin.joint_torques)
-
-
-@dataclasses.dataclass
-class Context:
-    """Options shared by every section: `quick` (shrink the slow parts), `out` (a folder)."""
-
-    quick: bool = False
-    out: str | None = None
-
-
-@dataclasses.dataclass
-class Section:
-    """One demo section: a table of formatted cells, a verdict, and the raw numbers."""
-
-    title: str
-    intro: str
-    headers: tuple[str, ...]
-    rows: list[tuple[str, ...]]
-    check: str  # what was compared, and against what tolerance
-    ok: bool
-    values: dict[str, Any]
-
-
-def _dtype():
-    return jnp.result_type(float)
-
-
-def _eps() -> float:
-    return float(np.finfo(_dtype()).eps)
-
-
-def _num(x) -> str:
-    """A number as printed in both the console and the summary (6 significant digits)."""
-    x = float(x) + 0.0  # no "-0"
-    return f"{x:.6g}"
-
-
-def _sci(x) -> str:
-    return f"{float(x):.2e}"
-
-
-def _vec(xs) -> str:
-    return "[" + ", ".join(_num(x) for x in xs) + "]"
 
 
 # -- sections ---------------------------------------------------------------------------
@@ -277,107 +223,10 @@ def inverse_kinematics(ctx: Context) -> Section:
     )
 
 
-SECTIONS: tuple[Callable[[Context], Section], ...] = (
+SECTIONS = (
     rrr_rotation_rows,
     jacobian_methods,
     sample_velocities,
     static_torques,
     inverse_kinematics,
 )
-
-
-# -- output -----------------------------------------------------------------------------
-
-
-def _text_table(headers, rows, indent="    ") -> str:
-    cols = list(zip(headers, *rows, strict=True))
-    widths = [max(len(c) for c in col) for col in cols]
-    lines = [headers, *rows]
-    out = [
-        indent + "  ".join(c.ljust(w) for c, w in zip(line, widths, strict=True)) for line in lines
-    ]
-    out.insert(1, indent + "  ".join("-" * w for w in widths))
-    return "\n".join(s.rstrip() for s in out)
-
-
-def _wrap(text: str, width: int = 88, indent: str = "    ") -> str:
-    import textwrap
-
-    return textwrap.fill(text, width, initial_indent=indent, subsequent_indent=indent)
-
-
-def format_text(k: int, s: Section) -> str:
-    verdict = "ok" if s.ok else "FAILED"
-    return "\n".join(
-        [
-            f"({k}) {s.title}",
-            _wrap(s.intro),
-            "",
-            _text_table(s.headers, s.rows),
-            "",
-            _wrap(f"check: {s.check} -> {verdict}"),
-            "",
-        ]
-    )
-
-
-def _md_row(cells) -> str:
-    # a literal "|" inside a cell would end it
-    return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
-
-
-def format_markdown(sections: list[Section], header: str) -> str:
-    lines = ["# jaxkin demo: summary", "", header, ""]
-    for k, s in enumerate(sections, 1):
-        lines += [f"## ({k}) {s.title}", "", s.intro, ""]
-        lines.append(_md_row(s.headers))
-        lines.append("|" + "---|" * len(s.headers))
-        lines += [_md_row(row) for row in s.rows]
-        lines += ["", f"**Check:** {s.check}: **{'ok' if s.ok else 'FAILED'}**", ""]
-        for path in s.values.get("files", ()):
-            name = os.path.basename(path)
-            lines += [f"![{name}]({name})", ""]
-    passed = sum(s.ok for s in sections)
-    lines.append(f"{passed} of {len(sections)} checks passed.")
-    return "\n".join(lines) + "\n"
-
-
-def run(
-    *, out: str | None = None, quick: bool = False, file: TextIO | None = None
-) -> list[Section]:
-    """Run every demo section, print it, and write ``out/summary.md`` when `out` is given.
-
-    **Arguments:**
-
-    - `out`: a folder for the summary (created if missing), or None for no files.
-    - `quick`: shrink the slow sections.
-    - `file`: where to print; default standard output.
-
-    **Returns:** the list of `Section` results, in order.
-    """
-    file = sys.stdout if file is None else file
-    if out is not None:
-        os.makedirs(out, exist_ok=True)
-    ctx = Context(quick=quick, out=out)
-    dtype = jnp.dtype(_dtype()).name
-    hint = " (set JAX_ENABLE_X64=1 for float64)" if dtype == "float32" else ""
-    header = (
-        f"jaxkin demo: {dtype}{hint}, jax {jax.__version__}, {jax.devices()[0].platform}"
-        f"{', quick' if quick else ''}"
-    )
-    print(header + "\n", file=file, flush=True)
-    from . import _demo_motion
-
-    sections = []
-    for k, fn in enumerate(SECTIONS + _demo_motion.SECTIONS, 1):
-        s = fn(ctx)
-        sections.append(s)
-        print(format_text(k, s), file=file, flush=True)
-    passed = sum(s.ok for s in sections)
-    print(f"{passed} of {len(sections)} checks passed.", file=file)
-    if out is not None:
-        path = os.path.join(out, "summary.md")
-        with open(path, "w", encoding="utf-8") as fh:
-            fh.write(format_markdown(sections, header))
-        print(f"wrote {path}", file=file)
-    return sections

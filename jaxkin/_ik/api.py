@@ -1,0 +1,228 @@
+"""`jk.ik`: inverse kinematics of the end effector, batched over targets.
+
+The argument checks and the options are here; the solve is `jaxkin._ik.solve`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import _validate as v
+from .._errors import JaxkinError
+from .._model.chain import check_chain
+from . import config, fused
+from .result import IKResult
+from .seeds import default_q0
+from .solve import Options, solve_batch
+
+METHODS = ("lm", "gd")
+
+
+def _default_tol(method: str, dtype) -> float:
+    if method == "gd":
+        return 1e-3
+    return 1e-6 if np.dtype(dtype) == np.float64 else 1e-4
+
+
+def _parse_tol(tol, method, dtype):
+    if tol is None:
+        t = _default_tol(method, dtype)
+        return t, t
+    try:
+        arr = None if v.is_tracer(tol) else np.asarray(tol, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if (
+        arr is None
+        or arr.shape not in ((), (2,))
+        or not np.all(arr > 0)
+        or not np.all(np.isfinite(arr))
+    ):
+        raise JaxkinError(
+            f"tol: expected a positive number or a pair (position m, rotation rad), got {tol!r}"
+        )
+    return (float(arr), float(arr)) if arr.shape == () else (float(arr[0]), float(arr[1]))
+
+
+def _parse_step(step, method):
+    if step is None:
+        return None
+    if method != "gd":
+        raise JaxkinError("step: only method='gd' takes a step size")
+    try:
+        value = float(step)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if v.is_tracer(step) or not np.isfinite(value) or not value > 0:
+        raise JaxkinError(f"step: expected a positive finite number (a step size), got {step!r}")
+    return value
+
+
+def _parse_key(key):
+    if key is None:
+        return jax.random.key(0)
+    dtype = getattr(key, "dtype", None)
+    if dtype is not None and jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key) and key.shape == ():
+        return key
+    if dtype is not None and np.dtype(dtype) == np.uint32 and tuple(key.shape) == (2,):
+        # a legacy jax.random.PRNGKey: as a typed key, so both kinds share one compile
+        return jax.random.wrap_key_data(key)
+    raise JaxkinError(
+        f"key: expected a jax.random key (jax.random.key(seed)), got {v.describe(key)}"
+    )
+
+
+def _positive_int(x, name, minimum=1):
+    if isinstance(x, bool) or not isinstance(x, int | np.integer) or x < minimum:
+        raise JaxkinError(f"{name}: expected an integer >= {minimum}, got {x!r}")
+    return int(x)
+
+
+def ik(
+    chain,
+    target,
+    q0=None,
+    *,
+    method="lm",
+    restarts=0,
+    key=None,
+    tol=None,
+    max_iters=None,
+    step=None,
+    limits=True,
+    chunk_size=None,
+) -> IKResult:
+    """Inverse kinematics of the end effector, batched over targets.
+
+    **Arguments:**
+
+    - `chain`: a chain from `jk.planar` or `jk.load`.
+    - `target`: planar (..., 2) position or (..., 3) pose [x, y, theta]; spatial (..., 3)
+      position or (..., 4, 4) pose, in the base frame (m, rad).
+    - `q0`: (..., n) initial guesses, broadcast against the target's batch; default the
+      middle of the limits, or zeros.
+    - `method`: ``"lm"`` (Levenberg-Marquardt: damped Gauss-Newton, adaptive damping)
+      or ``"gd"`` (gradient descent on h = |e|^2, the method courses teach).
+    - `restarts`: K random seeds per target drawn from `key` within the limits (within
+      [-pi, pi] for unlimited revolute joints), tried in turn after `q0` whenever an
+      attempt stalls; the best configuration is kept.
+    - `key`: a `jax.random` key for the seeds; default `jax.random.key(0)`. Seeds depend
+      on the key and the target's position in the batch only.
+    - `tol`: the success threshold, a number or a pair (position m, rotation rad);
+      default 1e-6 (float64) or 1e-4 (float32) for "lm" and 1e-3 for "gd". Each
+      element stops iterating once its errors are under `tol`.
+    - `max_iters`: iterations per seed; default 100 ("lm") or 2000 ("gd").
+    - `step`: the gradient-descent step size alpha; default adaptive (a safe first step
+      1 / (2 |J|_F^2), then Barzilai-Borwein step sizes, halved after a step that does not
+      lower the cost). With a fixed `step`, every step is taken, as in the course.
+    - `limits`: keep joints within `chain.limits` (steps are projected onto them) and
+      count a solution outside them as a failure.
+    - `chunk_size`: solve C targets at a time (bounded memory, same results).
+
+    **On a GPU:** LM on a spatial chain runs as one fused kernel (`jaxkin._ik.fused`):
+    every seed of every target is solved side by side and the first converged seed (in
+    the order q0, then the random seeds) is kept, so `iterations` counts all seeds. The
+    answers meet the same tolerances as on a CPU but may be another seed's. The kernel
+    compiles in about a minute for each batch shape; JAX's persistent compilation cache
+    (`jax.config.update("jax_compilation_cache_dir", path)`) keeps it for later runs.
+    The environment variable ``JAXKIN_IK_KERNEL=xla`` turns it off (the XLA solver:
+    compiles in seconds, runs 3.5 to 13x slower on an H100; bench/README.md).
+
+    **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
+    `pos_error` (m), `rot_error` (rad) and `iterations`. An unreachable target gives the
+    closest configuration found with `success=False`; a NaN or inf target gives
+    `success=False` and finite `q`.
+
+    **Differentiation:** `jax.grad`, `jax.jacobian` (`jacfwd`, `jacrev`) and `jax.jvp`
+    differentiate the returned solution q* with respect to `target` and every float array
+    of `chain` (link lengths, offsets, base; `A_rot`, `A_pos`, `axes`, `refs`; `limits`),
+    under `jit` and `vmap`, by implicit differentiation of the solved condition
+    e(q*, target, chain) = 0, never through the iterations: a derivative costs a few
+    kinematics evaluations at q*, whatever `max_iters`. With A = de/dq (m x n) and
+    B = de/dtheta dtheta at q*, the derivative is the damped pseudo-inverse
+    ``dq* = -(A^T A + mu I)^-1 A^T B = -A^T (A A^T + mu I)^-1 B``, with
+    mu = 16 eps |A|_F^2 / min(m, n) (eps of the dtype) where the solve converged:
+
+    - square (n = m) and full rank: -A^-1 B, the derivative of the solution;
+    - redundant (n > m): the minimum-norm solution -A^T (A A^T)^-1 B, the derivative of
+      the solution that changes least; it says nothing about motion in the null space
+      (which solution a solver picks there depends on `q0`);
+    - over-determined (n < m, e.g. a pose target for a 2-joint arm) or not converged
+      (`success=False`): the least-squares derivative of the Gauss-Newton fixed point,
+      A held at q* and the curvature terms e . d2e/dq2 dropped, with mu = sqrt(eps)
+      |A|_F^2 / min(m, n) where the solve did not converge. It is finite but, for a
+      target out of reach, not the derivative of the closest configuration.
+
+    With `limits=True`, joints that end exactly at a limit are held there: they move only
+    with their own limit (derivative 1 with respect to it, 0 with respect to everything
+    else) and the other joints solve for the rest. `pos_error` and `rot_error` get the
+    first-order change of the residual, ``de = B + A dq*`` (zero where the linearized
+    condition is solvable). A non-finite target gets zero derivatives. Derivatives with
+    respect to `q0`, `tol` and `step` are zero; `success` and `iterations` have none.
+    First derivatives only: a second derivative (`jax.hessian`) would miss how q* moves
+    inside the rule, and is not supported.
+    """
+    check_chain(chain)
+    if method not in METHODS:
+        raise JaxkinError(f"method: expected one of {METHODS}, got {method!r}")
+    target = v.as_float(target, "target")
+    kind, tail = chain.target_kind(target)
+    chain.check_target(target, kind)
+    batch = target.shape[: target.ndim - tail]
+    if q0 is None:
+        q0 = default_q0(chain)
+    q0 = v.joint_config(chain, q0, "q0")
+    v.check_finite(q0, "q0")
+    batch = _broadcast(batch, q0.shape[:-1])
+    restarts = _positive_int(restarts, "restarts", minimum=0)
+    if max_iters is None:
+        max_iters = 100 if method == "lm" else 2000
+    max_iters = _positive_int(max_iters, "max_iters")
+    if chunk_size is not None:
+        chunk_size = _positive_int(chunk_size, "chunk_size")
+    dt = jnp.result_type(target, q0, chain.limits)
+    tol_pos, tol_rot = _parse_tol(tol, method, dt)
+    step = _parse_step(step, method)
+    fixed_step = step is not None
+    key = _parse_key(key)
+    if not isinstance(limits, bool | np.bool_):
+        raise JaxkinError(f"limits: expected True or False, got {v.describe(limits)}")
+    chosen = config.current()
+    use_fused = fused.available(method, fixed_step, chain, chosen.kernel)
+    opts = Options(
+        method, kind, restarts, bool(limits), fixed_step, config.resolve(chosen, use_fused)
+    )
+
+    size = int(np.prod(batch, dtype=np.int64))
+    flat_t = jnp.broadcast_to(target, batch + target.shape[target.ndim - tail :]).astype(dt)
+    flat_t = flat_t.reshape((size,) + target.shape[target.ndim - tail :])
+    flat_q = jnp.broadcast_to(q0, batch + (chain.dof,)).astype(dt).reshape((size, chain.dof))
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(size))
+    q, pos, rot, its = solve_batch(
+        opts, chain, flat_t, flat_q, keys,
+        jnp.asarray(tol_pos, dt), jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
+        jnp.asarray(step if fixed_step else 0.0, dt), chunk_size,
+    )  # fmt: skip
+    success = (pos <= tol_pos) & (rot <= tol_rot)
+    if limits:
+        lim = chain.limits.astype(dt)
+        success = success & jnp.all((q >= lim[:, 0]) & (q <= lim[:, 1]), -1)
+    q = q.reshape(batch + (chain.dof,))
+    return IKResult(
+        q=q,
+        success=success.reshape(batch),
+        pos_error=pos.reshape(batch),
+        rot_error=rot.reshape(batch),
+        iterations=its.reshape(batch),
+    )
+
+
+def _broadcast(a, b):
+    try:
+        return jnp.broadcast_shapes(a, b)
+    except ValueError:
+        raise JaxkinError(
+            f"q0: batch shape {b} does not broadcast against the target's batch shape {a}"
+        ) from None

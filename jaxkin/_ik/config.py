@@ -1,0 +1,100 @@
+"""How `jk.ik` runs (never what it computes): the solver's settings, in one frozen record.
+
+`Settings` is resolved on the host when `jk.ik` is called (`resolve`) and travels into
+the jitted solve as part of its static options, so it is part of the compile cache's
+key: a new setting compiles a new program, never reuses an old one. Nothing reads a
+setting while tracing except from that record.
+
+Benchmarks and tests choose settings with ``with jaxkin._ik.config.settings(plan=...):``;
+users set the one environment variable, ``JAXKIN_IK_KERNEL`` (``auto``, the default,
+or ``xla``), read and checked here only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import dataclasses
+import os
+
+import jax
+
+from .._errors import JaxkinError
+
+PLANS = ("cpu", "accelerator")
+HELD_BY = ("step", "gradient")
+KERNELS = ("fused", "xla")
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """The solver's settings (hashable, static). None: chosen by the device.
+
+    Attributes:
+        plan: "cpu" (a target's seeds one after another) or "accelerator" (a small
+            batch's seeds side by side); see `jaxkin._ik.plan`.
+        wide: the most slots of the accelerator plan (on an H200 a loop iteration of the
+            Panda's solver took ~90 us at 2000 slots and ~310 us at 66000;
+            bench/README.md, "On a GPU").
+        held_by: what the active set at the joint limits tests: the LM step ("step") or
+            the descent direction J^T e ("gradient": one solve less per iteration,
+            slightly lower success on the CPU; bench/README.md). An experiment.
+        kernel: "fused" (the GPU kernel of `jaxkin._ik.fused`; interpreted by Pallas on
+            a CPU, for the tests) or "xla" (the work queue); None: fused where it
+            applies (LM on a spatial chain on one CUDA GPU of capability >= 8.0).
+        block, warps: items per fused kernel program and its warps.
+    """
+
+    plan: str | None = None
+    wide: int = 1 << 17
+    held_by: str = "step"
+    kernel: str | None = None
+    block: int = 128
+    warps: int = 4
+
+    def __post_init__(self):
+        for name, allowed in (("plan", PLANS), ("held_by", HELD_BY), ("kernel", KERNELS)):
+            value = getattr(self, name)
+            if value is not None and value not in allowed:
+                raise JaxkinError(f"{name}: expected one of {allowed} or None, got {value!r}")
+        for name in ("wide", "block", "warps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise JaxkinError(f"{name}: expected a positive integer, got {value!r}")
+
+
+_override: contextvars.ContextVar[Settings | None] = contextvars.ContextVar(
+    "jaxkin_ik_settings", default=None
+)
+
+
+@contextlib.contextmanager
+def settings(**changes):
+    """Solve with some settings changed (`Settings`' fields) inside the block."""
+    token = _override.set(dataclasses.replace(current(), **changes))
+    try:
+        yield _override.get()
+    finally:
+        _override.reset(token)
+
+
+def current() -> Settings:
+    """The settings in force: those of an enclosing `settings` block, else the defaults
+    with the environment's ``JAXKIN_IK_KERNEL``."""
+    chosen = _override.get()
+    return chosen if chosen is not None else Settings(kernel=_kernel_from_env())
+
+
+def _kernel_from_env() -> str | None:
+    choice = os.environ.get("JAXKIN_IK_KERNEL", "auto").strip().lower()
+    if choice not in ("auto", "xla"):
+        raise JaxkinError(f'JAXKIN_IK_KERNEL: expected "auto" or "xla", got {choice!r}')
+    return "xla" if choice == "xla" else None
+
+
+def resolve(s: Settings, fused_applies: bool) -> Settings:
+    """`s` with nothing left to the device: the plan by the default backend, the kernel
+    fused where `fused_applies` (and not turned off)."""
+    plan = s.plan or ("cpu" if jax.default_backend() == "cpu" else "accelerator")
+    kernel = "fused" if fused_applies and s.kernel != "xla" else "xla"
+    return dataclasses.replace(s, plan=plan, kernel=kernel)

@@ -1,0 +1,70 @@
+"""The Levenberg-Marquardt iteration, written once: the damped step, the active set at
+the joint limits, the damping schedule and the end of an attempt.
+
+Everything is written on entries: a Jacobian is a list of m rows of n arrays
+(``jac[i][k]``), a residual a list of m arrays, q a list of n arrays, all of one shape
+(or scalars, broadcast). The XLA work queue (`jaxkin._ik.queue`) calls it on (B,)
+columns of its batch, the fused GPU kernel (`jaxkin._ik.fused`) on the per-thread
+vectors of its block, so both run the same arithmetic in the same order.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .._math.linalg import spd_solve_entries
+
+#: the damping of a fresh attempt, relative to the mean eigenvalue of J J^T
+LAM_START = 1e-2
+#: the damping is multiplied by LAM_DOWN after a step that lowers the cost (down to
+#: LAM_MIN), by LAM_UP after one that does not
+LAM_DOWN, LAM_UP, LAM_MIN = 0.3, 4.0, 1e-9
+#: damping above this lowers no cost: the attempt sits in a local minimum
+LAM_STUCK = 1e10
+#: an accepted step that lowers the cost |e|^2 by less than this fraction ends the attempt
+FLAT = 1e-12
+
+
+def step(jac, e, lam, eps):
+    """The damped Gauss-Newton step in task space, dq = J^T (J J^T + lam s I)^-1 e, with
+    s = trace(J J^T) / m + eps (equal to (J^T J + lam s I)^-1 J^T e; m <= 6, so the
+    solve is tiny and unrolled). Returns the n entries of dq."""
+    m, n = len(e), len(jac[0])
+    a = [[sum(jac[i][k] * jac[j][k] for k in range(n)) for j in range(i + 1)] for i in range(m)]
+    damp = lam * (sum(a[i][i] for i in range(m)) / m + eps)
+    for i in range(m):
+        a[i][i] = a[i][i] + damp
+    y = spd_solve_entries(a, e)
+    return [sum(jac[i][k] * y[i] for i in range(m)) for k in range(n)]
+
+
+def propose(jac, e, lam, eps, q=None, lo=None, hi=None, held_by="step"):
+    """The step to try: `step`, or with limits (`q`, `lo`, `hi` given: n entries each)
+    the active-set step: joints at a limit that the step pushes outwards are held there
+    and the others solve for the rest (plain clipping stalls there). `held_by`:
+    what the outward test looks at, the step ("step") or the descent direction J^T e
+    ("gradient", one solve less; `jaxkin._ik.config.Settings`)."""
+    n = len(jac[0])
+    if q is None:
+        return step(jac, e, lam, eps)
+    if held_by == "gradient":
+        dq = [sum(jac[i][k] * e[i] for i in range(len(e))) for k in range(n)]
+    else:
+        dq = step(jac, e, lam, eps)
+    held = [((q[k] <= lo[k]) & (dq[k] < 0)) | ((q[k] >= hi[k]) & (dq[k] > 0)) for k in range(n)]
+    free_jac = [[jnp.where(held[k], 0.0, row[k]) for k in range(n)] for row in jac]
+    free = step(free_jac, e, lam, eps)
+    return [jnp.where(held[k], 0.0, free[k]) for k in range(n)]
+
+
+def damping(lam, better, fresh):
+    """The damping after a trial step: LAM_START for a fresh attempt, lowered after a step
+    that lowered the cost (`better`), raised after one that did not."""
+    lowered = jnp.maximum(lam * LAM_DOWN, LAM_MIN)
+    return jnp.where(fresh, LAM_START, jnp.where(better, lowered, lam * LAM_UP))
+
+
+def stalled(lam, better, h, h_try):
+    """Whether an attempt ends after a trial step (its damping `lam` already updated):
+    no damping lowers the cost, or the accepted step made no significant progress."""
+    return (lam > LAM_STUCK) | (better & (jnp.abs(h - h_try) <= FLAT * h))

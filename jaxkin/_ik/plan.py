@@ -1,0 +1,30 @@
+"""How the XLA work queue is laid out: slots, and seeds side by side or in turn."""
+
+from __future__ import annotations
+
+
+def lane_count(size: int) -> int:
+    """Slots of the work queue on a CPU: an eighth of the batch, at least 256 (or the batch).
+
+    Fewer slots waste less work on the tail but run more, shorter loop iterations.
+    """
+    return min(size, max(256, -(-size // 8)))
+
+
+def plan(settings, size: int, n_seeds: int) -> tuple[int, int]:
+    """(groups, lanes): how many seeds of a target run side by side, and the slots, for
+    `settings` (`jaxkin._ik.config.Settings`, resolved) and a batch of `size` targets.
+
+    On a CPU the seeds run one after another (a target stops at its first success, so
+    restarts cost only the targets that need them). An accelerator runs a few thousand
+    slots in the time of one, and a loop iteration costs launches and a synchronization
+    whatever its width: there a small batch runs its seeds side by side, so that it takes
+    about max_iters iterations instead of up to (restarts + 1) max_iters. The answers
+    then may differ from the CPU's (another seed may win) but meet the same tolerances.
+    """
+    if settings.plan == "cpu":
+        return 1, lane_count(size)
+    wide = settings.wide
+    groups = max(1, min(n_seeds, wide // max(size, 1)))
+    items = size * groups
+    return groups, min(items, max(wide, -(-items // 8)))

@@ -1,0 +1,156 @@
+"""The jitted solve: seeds, the work queue or the fused kernel, devices and chunks.
+
+`solve_batch` is the one jitted entry of `jk.ik`. It stops gradients at the loop and
+attaches the implicit derivative (`jaxkin._ik.grad`); `_solve_chunks` gives each device
+its own block of the batch and each block its chunks; `solve` draws a target's seeds and
+runs them through the XLA work queue (`jaxkin._ik.queue`, laid out by
+`jaxkin._ik.plan`) or the fused GPU kernel (`jaxkin._ik.fused`); `pick` keeps, per
+target, the first seed that converged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from . import fused
+from .config import Settings
+from .grad import implicit_solution
+from .plan import plan
+from .queue import queue
+from .residual import ERRORS, split_errors
+from .seeds import seed_box
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """The static options of one solve (hashable: part of the jit cache's key)."""
+
+    method: str
+    kind: str
+    restarts: int
+    limits: bool
+    fixed_step: bool
+    #: how it runs (`jaxkin._ik.config.Settings`, resolved: plan and kernel chosen)
+    settings: Settings = Settings(plan="cpu", kernel="xla")
+
+
+def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step):
+    """Solve a flat batch: target (B, ...), q0 (B, n), keys (B,).
+
+    Returns (q (B, n), e (B, m) the residuals at q, iterations (B,)).
+    """
+    n = chain.dof
+    dt = q0.dtype
+    if opts.restarts:
+        box_lo, box_hi = (b.astype(dt) for b in seed_box(chain))
+        draw = lambda k: jax.random.uniform(k, (opts.restarts, n), dt, box_lo, box_hi)  # noqa: E731
+        seeds = jnp.concatenate([q0[:, None], jax.vmap(draw)(keys)], 1)  # (B, K+1, n)
+    else:
+        seeds = q0[:, None]
+    size, n_seeds = seeds.shape[:2]
+    if opts.settings.kernel == "fused":  # every seed of every target an item of one kernel
+        interpret = jax.default_backend() == "cpu"  # the tests' way to run it
+        q, e, its = fused.solve(
+            opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=interpret
+        )
+        return pick(chain, opts, q, e, its, tol_pos, tol_rot)
+    groups, lanes = plan(opts.settings, size, n_seeds)
+    if groups > 1:
+        # seeds side by side: target b becomes `groups` items, item j trying the seeds
+        # j, j + groups, ... in turn (the last seed repeated to fill the rows)
+        per = -(-n_seeds // groups)
+        fill = jnp.repeat(seeds[:, -1:], groups * per - n_seeds, 1)
+        seeds = jnp.concatenate([seeds, fill], 1).reshape(size, per, groups, n)
+        seeds = seeds.transpose(0, 2, 1, 3).reshape(size * groups, per, n)
+        target = jnp.repeat(target, groups, 0)
+    q, e, its = queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step)
+    if groups == 1:
+        return q, e, its
+    q, e, its = (x.reshape((size, groups) + x.shape[1:]) for x in (q, e, its))
+    return pick(chain, opts, q, e, its, tol_pos, tol_rot)
+
+
+def pick(chain, opts, q, e, its, tol_pos, tol_rot):
+    """Per target, the first attempt that converged, else the one of least cost:
+    q (B, G, n), e (B, G, m), its (B, G) -> (q (B, n), e (B, m), its (B,))."""
+    size = q.shape[0]
+    pos, rot = split_errors(chain, opts.kind, e)
+    ok = (pos <= tol_pos) & (rot <= tol_rot)
+    cost = jnp.where(ok, -1.0, jnp.sum(e * e, -1))
+    best = jnp.argmin(jnp.where(jnp.isnan(cost), jnp.inf, cost), 1)
+    pick = lambda x: jnp.take_along_axis(x, best.reshape((size, 1) + (1,) * (x.ndim - 2)), 1)[:, 0]  # noqa: E731
+    return pick(q), pick(e), jnp.sum(its, 1)
+
+
+@partial(jax.jit, static_argnames=("opts", "chunk_size"))
+def solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size):
+    """`solve` over devices and chunks; the answers carry the implicit derivative of
+    `jaxkin._ik.grad`.
+
+    Returns (q (B, n), pos_error (B,), rot_error (B,), iterations (B,)).
+    """
+    # the loop is never differentiated: derivatives come from the optimality condition
+    sg = jax.lax.stop_gradient
+    q, e, its = _solve_chunks(
+        opts, sg(chain), sg(target), sg(q0), keys, sg(tol_pos), sg(tol_rot), max_iters,
+        sg(step), chunk_size,
+    )  # fmt: skip
+    pos, rot = split_errors(chain, opts.kind, e)
+    converged = (pos <= tol_pos) & (rot <= tol_rot)
+    q, e = implicit_solution(ERRORS[opts.kind], opts.limits, chain, target, q, e, converged)
+    pos, rot = split_errors(chain, opts.kind, e, safe=True)
+    return q, pos, rot, its
+
+
+def _solve_chunks(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size):
+    solve_one = partial(
+        solve, opts, chain, tol_pos=tol_pos, tol_rot=tol_rot, max_iters=max_iters, step=step
+    )
+    size = q0.shape[0]
+    # One work queue per device (when the batch divides): the queue takes its next target
+    # by index, so one queue over a batch laid across devices (jk.shard_batch) would make
+    # XLA gather the batch to every device. vmapped blocks are partitioned by XLA along
+    # the blocks, so each device solves its own rows; the answers do not change.
+    groups = jax.device_count()
+    if groups > 1 and size % groups == 0:
+        blocks = jax.vmap(solve_one)
+    else:  # one block, solved as it is (no vmap over a single block)
+        groups = 1
+
+        def blocks(*parts):
+            return tuple(out[None] for out in solve_one(*(p[0] for p in parts)))
+
+    return _solve_blocks(blocks, groups, target, q0, keys, chunk_size)
+
+
+def _solve_blocks(solve, groups, target, q0, keys, chunk_size):
+    """`solve` over `groups` consecutive blocks of the batch (it maps (groups, c, ...)
+    arrays to (groups, c, ...) answers), each block in chunks of ceil(chunk_size / groups)
+    rows, one chunk after the other (bounded memory); a block's last chunk repeats its
+    final element, and the padding is dropped from the answers."""
+    size = q0.shape[0]
+    per = size // groups
+    c = max(1, per if chunk_size is None else min(per, -(-chunk_size // groups)))  # 0: empty
+    chunks = -(-per // c)
+    pad = chunks * c - per
+
+    def split(x):  # (size, ...) -> (chunks, groups, c, ...)
+        x = x.reshape((groups, per) + x.shape[1:])
+        if pad:
+            x = jnp.concatenate([x, jnp.repeat(x[:, -1:], pad, 1)], 1)
+        return jnp.swapaxes(x.reshape((groups, chunks, c) + x.shape[2:]), 0, 1)
+
+    def join(x):  # (chunks, groups, c, ...) -> (size, ...), padding dropped
+        x = jnp.swapaxes(x, 0, 1).reshape((groups, chunks * c) + x.shape[3:])[:, :per]
+        return x.reshape((size,) + x.shape[2:])
+
+    parts = (split(target), split(q0), split(keys))
+    if chunks == 1:
+        out = tuple(o[None] for o in solve(*(p[0] for p in parts)))
+    else:
+        out = jax.lax.map(lambda a: solve(*a), parts)
+    return tuple(join(x) for x in out)

@@ -1,0 +1,129 @@
+"""The chain interface: what every robot model gives the rest of jaxkin.
+
+Kinematics, IK, trajectories, the simulator and the plots ask a model only what this
+class lists; none of them tests which kind of model it is. A model (`PlanarChain`,
+`SpatialChain`, a kinematic tree) subclasses `Chain`, is a frozen dataclass registered
+as a pytree (geometry as arrays, structure static), and implements every method below.
+
+Shapes: n joints, F = n + 1 frames; a pose is ``pose_shape`` ((3,) planar [x, y,
+theta], (4, 4) spatial); a twist or Jacobian row block has ``task_dim`` rows (planar
+(vx, vy, omega), spatial (v, omega) in the base frame); a position has
+``position_dim`` entries. A target is a position or a pose ("position" / "pose" kind).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._errors import JaxkinError
+
+
+class Chain:
+    """Base of every model. Attributes every model has: ``joints`` (a string of "R" and
+    "P", static), ``limits`` ((n, 2) array, +-inf where unlimited); class constants
+    ``task_dim``, ``position_dim``, ``pose_shape``, ``wrench_sizes``."""
+
+    task_dim: int
+    position_dim: int
+    pose_shape: tuple[int, ...]
+    #: lengths a wrench may have: a force, or a force and a moment
+    wrench_sizes: tuple[int, int]
+
+    @property
+    def dof(self) -> int:
+        return len(self.joints)
+
+    @property
+    def revolute(self) -> np.ndarray:
+        """(n,) bool, True for R joints (static)."""
+        return np.array([j == "R" for j in self.joints])
+
+    # -- kinematics kernels: q (..., n), already checked --------------------------------
+
+    def _frames(self, q):
+        """(..., F, *pose_shape) poses of all frames."""
+        raise NotImplementedError
+
+    def _jacobians(self, q):
+        """(..., F, task_dim, n) geometric Jacobians of all frames."""
+        raise NotImplementedError
+
+    def _end_effector(self, q):
+        """(..., *pose_shape) the end-effector pose."""
+        return self._frames(q)[(..., -1) + (slice(None),) * len(self.pose_shape)]
+
+    def _ee_pose_jacobian(self, q):
+        """The end-effector pose and its (..., task_dim, n) Jacobian, sharing one fk."""
+        raise NotImplementedError
+
+    # -- poses ----------------------------------------------------------------------------
+
+    def position(self, pose):
+        """(..., position_dim) the positions of (..., *pose_shape) poses."""
+        raise NotImplementedError
+
+    def base_position(self) -> np.ndarray:
+        """(position_dim,) where the chain is attached (the first point a plot draws)."""
+        raise NotImplementedError
+
+    def twist_rows(self, pose, dpose):
+        """(..., task_dim) Jacobian rows from poses and their derivatives along one
+        direction (finite differences and autodiff)."""
+        raise NotImplementedError
+
+    def pose_difference(self, a, b):
+        """a - b for poses, angles wrapped where a pose holds one (finite differences)."""
+        return a - b
+
+    # -- targets --------------------------------------------------------------------------
+
+    def target_kind(self, target, name: str = "target") -> tuple[str, int]:
+        """("position" | "pose", the number of trailing axes of one target); a
+        `JaxkinError` naming `name` for any other shape."""
+        raise NotImplementedError
+
+    def check_target(self, target, kind: str, name: str = "target") -> None:
+        """Host-side checks of concrete targets beyond their shape (default: none)."""
+
+    def target_error(self, kind: str, target, pose):
+        """The residual rows e (..., m) = target - pose (m = position_dim, or task_dim
+        for a pose), whose derivative along q is ``-jacobian[task_rows(kind)]``."""
+        raise NotImplementedError
+
+    def task_rows(self, kind: str) -> slice:
+        """The Jacobian rows a target of this kind constrains."""
+        return slice(None) if kind == "pose" else slice(0, self.position_dim)
+
+    def goal(self, kind: str, pose):
+        """A pose in the format of a target of `kind` (a position or the pose itself)."""
+        return pose if kind == "pose" else self.position(pose)
+
+    def interpolate(self, kind: str, a, b, s):
+        """The target a fraction s (a scalar, exact at 0 and 1) of the straight way from
+        target a to target b (a geodesic for orientations)."""
+        raise NotImplementedError
+
+    def path_tangent(self, kind: str, a, b):
+        """d interpolate(a, b, s) / ds in the coordinates of the Jacobian rows."""
+        raise NotImplementedError
+
+    def reach(self):
+        """A scalar at least 1 and at least the chain's reach from its base (meters): the
+        span of random seeds of unlimited slides."""
+        raise NotImplementedError
+
+    # -- simulation -----------------------------------------------------------------------
+
+    def mujoco_model(self, *, gravity=True, torque_limit=None):
+        """(`mujoco.MjModel`, joint names): the arm as MuJoCo simulates it, with one motor
+        (gear 1) per joint in the chain's order, clipped at `torque_limit` (n,), and
+        the names of the chain's joints in that model."""
+        raise NotImplementedError
+
+
+def check_chain(chain) -> None:
+    """A `JaxkinError` unless `chain` is a model (from `jk.planar` or `jk.load`)."""
+    if not isinstance(chain, Chain):
+        raise JaxkinError(
+            f"chain: expected a chain from jk.planar or jk.load, got {type(chain).__name__}"
+        )
