@@ -101,7 +101,7 @@ class MujocoLoop:
     def __init__(self, chain, path: str, body: str):
         import mujoco
 
-        from jaxkin._load import compile_model
+        from jaxkin._model.load import compile_model
 
         self.mujoco = mujoco
         self.model = compile_model(path)
@@ -166,7 +166,7 @@ def section_planar(args):
 def section_spatial(args):
     batch = 10_000
     path = panda_urdf()
-    arm = jk.load(path, ee="panda_link8")
+    arm = apply_unroll_option(args, jk.load(path, ee="panda_link8"))
     qn = random_q(arm, batch)
     q = jnp.asarray(qn)
     ee, compile_s = compile_jit(jk.end_effector, arm, q)
@@ -377,7 +377,7 @@ def planar_cumsum(chain, q, sincos=None, axis=-1):
 
 
 def planar_library(chain, q):
-    """The kernel in jaxkin/_planar.py."""
+    """The kernel in jaxkin/_model/planar.py."""
     return chain._frames(q)
 
 
@@ -477,11 +477,8 @@ def main():
     )
     add_unroll_option(parser)
     args = parser.parse_args()
-    apply_unroll_option(args)
     if args.unroll:
-        from jaxkin import _spatial
-
-        print(f"spatial joint scan unroll: {_spatial._scan_unroll()}")
+        print(f"spatial joint scan unroll: {args.unroll}")
     sections = ["kernels"] if args.kernels else [s.strip() for s in args.only.split(",")]
     unknown = set(sections) - set(SECTIONS)
     if unknown:

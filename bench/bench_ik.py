@@ -40,13 +40,13 @@ from _common import (
 )
 
 import jaxkin as jk
-from jaxkin import _ik
+from jaxkin._ik import config
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PEERS_PY = os.path.join(HERE, ".peers", "bin", "python")
 POS_TOL, ROT_TOL = 1e-3, np.deg2rad(1.0)
-#: --fused: the settings of jaxkin._ik._FUSED to time (None: by backend)
-FUSED_VARIANTS = {"auto": (None,), "on": (True,), "off": (False,), "both": (True, False)}
+#: --fused: the kernels to time (`jaxkin._ik.config.Settings.kernel`; None: by backend)
+FUSED_VARIANTS = {"auto": (None,), "on": ("fused",), "off": ("xla",), "both": ("fused", "xla")}
 
 
 sys.path.insert(0, os.path.join(HERE, "peers"))
@@ -80,7 +80,7 @@ def run_peers(args, problem_path: str, out_path: str, retries: int) -> dict | No
 def panda_problem(args, n: int) -> None:
     restarts, max_iters = args.restarts, args.max_iters
     urdf = panda_urdf()
-    chain = jk.load(urdf, ee="panda_link8")
+    chain = apply_unroll_option(args, jk.load(urdf, ee="panda_link8"))
     ref = UrdfChain(urdf, "panda_link8")
     lo, hi = (np.asarray(x, np.float64) for x in np.asarray(chain.limits).T)
     rng = np.random.default_rng(0)
@@ -94,7 +94,6 @@ def panda_problem(args, n: int) -> None:
     rows = []
     best = None
     for fused in FUSED_VARIANTS[args.fused]:
-        _ik._FUSED = fused  # read when jk.ik is traced: each variant compiles its own
         solve = jax.jit(
             lambda t, q: jk.ik(
                 chain, t, q, restarts=restarts, max_iters=max_iters,
@@ -102,7 +101,8 @@ def panda_problem(args, n: int) -> None:
             )
         )  # fmt: skip
         start = time.perf_counter()
-        compiled = solve.lower(t32, q32).compile()
+        with config.settings(**args.settings, kernel=fused):  # read when jk.ik is traced
+            compiled = solve.lower(t32, q32).compile()
         compile_s = time.perf_counter() - start
         times = []
         for _ in range(args.runs):
@@ -113,7 +113,7 @@ def panda_problem(args, n: int) -> None:
         ok, pos, rot = judge(ref, np.asarray(res.q), targets, lo, hi, slack=0.0)
         claimed = np.asarray(res.success)
         its = np.asarray(res.iterations)
-        name = {None: "", True: ", fused kernel", False: ", XLA loop"}[fused]
+        name = {None: "", "fused": ", fused kernel", "xla": ", XLA loop"}[fused]
         rows.append(
             [
                 f"jaxkin lm (f32, restarts={restarts}, max_iters={max_iters}{name})",
@@ -130,7 +130,6 @@ def panda_problem(args, n: int) -> None:
             f"(agrees with the independent check for {100 * np.mean(claimed == ok):.2f} %)",
             flush=True,
         )
-    _ik._FUSED = None
     if args.peers:
         with tempfile.TemporaryDirectory() as tmp:
             prob = os.path.join(tmp, "problem.npz")
@@ -231,20 +230,16 @@ def main(argv=None) -> int:
     parser.add_argument("--warps", type=int, help="experiment: warps per fused-kernel program")
     args = parser.parse_args(argv)
     args.ptk_retries = [int(r) for r in args.ptk_retries.split(",")]
-    from jaxkin import _ik_fused, _spatial
-
-    _ik._PLAN_FOR = args.plan or _ik._PLAN_FOR
-    _ik._WIDE = args.wide or _ik._WIDE
-    _ik._HELD_BY = args.held or _ik._HELD_BY
-    _ik_fused._BLOCK = args.block or _ik_fused._BLOCK
-    _ik_fused._WARPS = args.warps or _ik_fused._WARPS
-    apply_unroll_option(args)
+    # the experiments' settings (`jaxkin._ik.config.Settings`), part of jk.ik's compile key
+    chosen = dict(plan=args.plan, wide=args.wide, held_by=args.held, block=args.block)
+    chosen["warps"] = args.warps
+    args.settings = {k: v for k, v in chosen.items() if v is not None}
     print_environment()
-    plan = _ik._PLAN_FOR or f"by backend ({jax.default_backend()})"
+    s = config.Settings(**args.settings)
     print(
-        f"IK plan: {plan}, wide {_ik._WIDE}; spatial scan unroll {_spatial._scan_unroll()}; "
-        f"held by {_ik._HELD_BY}; fused kernel {args.fused} "
-        f"(block {_ik_fused._BLOCK}, warps {_ik_fused._WARPS})\n"
+        f"IK settings: plan {s.plan or f'by backend ({jax.default_backend()})'}, wide "
+        f"{s.wide}; spatial scan unroll {args.unroll or 'by backend'}; held by {s.held_by}; "
+        f"fused kernel {args.fused} (block {s.block}, warps {s.warps})\n"
     )
     for i, n in enumerate(int(float(x)) for x in args.n.split(",")):
         if i:  # the peers run once, at the first size

@@ -8,7 +8,7 @@ and the steady time (best and median of interleaved calls, each waited for with
 - ``fk``: `jk.fk`, all n+1 frames;
 - ``jacobian``: `jk.jacobian`, the end effector's geometric Jacobian;
 - ``ee_pose_jacobian``: ``chain._ee_pose_jacobian``, what every IK iteration calls;
-- ``residual``: ``jaxkin._ik.residual(chain, "pose", T, q)`` (pose error and Jacobian);
+- ``residual``: ``jaxkin._ik.residual.residual(chain, "pose", T, q)`` (pose error and Jacobian);
 
 next to C MuJoCo's ``mj_kinematics`` + ``mj_jacBody`` called from a Python loop on the
 same model. Options: ``--ik`` also times one iteration of `jk.ik` (Levenberg-Marquardt,
@@ -40,8 +40,8 @@ from _common import (  # noqa: E402
 )
 
 import jaxkin as jk  # noqa: E402
-from jaxkin import _ik  # noqa: E402
-from jaxkin._load import compile_model  # noqa: E402
+from jaxkin._ik.residual import residual  # noqa: E402
+from jaxkin._model.load import compile_model  # noqa: E402
 
 
 def panda_path() -> str:
@@ -64,7 +64,7 @@ KERNELS = {
     "fk": lambda c, q, T: jk.fk(c, q),
     "jacobian": lambda c, q, T: jk.jacobian(c, q),
     "ee_pose_jacobian": lambda c, q, T: c._ee_pose_jacobian(q),
-    "residual": lambda c, q, T: _ik.residual(c, "pose", T, q),
+    "residual": lambda c, q, T: residual(c, "pose", T, q),
 }
 
 

@@ -91,7 +91,7 @@ def test_non_finite_q_stays_in_its_batch_element(chains, kind, bad, joint):
 def test_empty_batch_gives_empty_results(chains, kind):
     chain = chains[kind]
     n, k = chain.dof, chain.task_dim
-    pose = (3,) if chain.planar else (4, 4)
+    pose = (3,) if isinstance(chain, jk.PlanarChain) else (4, 4)
     want = {
         "fk": (n + 1, *pose),
         "end_effector": pose,

@@ -285,7 +285,7 @@ def sample_velocity_error(chain, slide_scale):
     ee_plus = fk(chain, s * joint_path(chain.dof, t + h))[:, -1]
     ee_minus = fk(chain, s * joint_path(chain.dof, t - h))[:, -1]
     predicted = np.einsum("tkn,tn->tk", jacobians(chain, q)[:, -1], qd)
-    if chain.planar:
+    if isinstance(chain, jk.PlanarChain):
         measured = (ee_plus - ee_minus) / (2 * h)
     else:
         rot = fk(chain, q)[:, -1, :3, :3]

@@ -131,7 +131,7 @@ def spatial_cases(draw):
 
 def _twist_of(chain, frames, dframes):
     """Frame velocities (..., task_dim) from poses and their time derivatives."""
-    if chain.planar:
+    if isinstance(chain, jk.PlanarChain):
         return dframes
     omega = dframes[..., :3, :3] @ jnp.swapaxes(frames[..., :3, :3], -1, -2)
     omega = 0.5 * (omega - jnp.swapaxes(omega, -1, -2))
@@ -142,7 +142,7 @@ def _twist_of(chain, frames, dframes):
 def _motion(chain, before, after):
     """Displacement (..., task_dim) between two nearby poses: position, then the rotation
     vector of after @ before^T (small angles: its skew part)."""
-    if chain.planar:
+    if isinstance(chain, jk.PlanarChain):
         d = after - before
         return d.at[..., 2].set(jnp.arctan2(jnp.sin(d[..., 2]), jnp.cos(d[..., 2])))
     rel = after[..., :3, :3] @ jnp.swapaxes(before[..., :3, :3], -1, -2)
@@ -161,7 +161,7 @@ def quantities(chain, q, dq, wrench):
     out["twist"] = _twist_of(chain, frames, dframes)  # (n+1, task): J dq, without J
     out["moved"] = _motion(chain, frames, jk.fk(chain, q + H * dq))
     # torques at the end effector and at frame 1 (each call builds all frames' Jacobians)
-    f = 2 if chain.planar else 3
+    f = 2 if isinstance(chain, jk.PlanarChain) else 3
     out["tau"] = jnp.stack([jk.joint_torques(chain, q, wrench, frame=i) for i in TAU_FRAMES])
     out["tau_force"] = jnp.stack(
         [jk.joint_torques(chain, q, wrench[:f], frame=i) for i in TAU_FRAMES]
@@ -171,7 +171,7 @@ def quantities(chain, q, dq, wrench):
 
 def _scale(chain, q):
     """A length scale for tolerances: the reach, prismatic extension included."""
-    if chain.planar:
+    if isinstance(chain, jk.PlanarChain):
         return 1.0 + float(np.sum(np.asarray(chain.link_lengths))) + float(np.sum(np.abs(q)))
     return 1.0 + float(np.sum(np.linalg.norm(np.asarray(chain.A_pos), axis=-1))) + np.sum(np.abs(q))
 
@@ -194,7 +194,7 @@ def _check_jacobians(chain, q, dq, wrench):
     twist = out["twist"][list(TAU_FRAMES)]
     power = np.einsum("fk,k->f", twist, wrench)
     np.testing.assert_allclose(out["tau"] @ dq, power, rtol=0, atol=1e-11 * scale * 10)
-    f = 2 if chain.planar else 3
+    f = 2 if isinstance(chain, jk.PlanarChain) else 3
     power_f = np.einsum("fk,k->f", twist[:, :f], wrench[:f])
     np.testing.assert_allclose(out["tau_force"] @ dq, power_f, rtol=0, atol=1e-11 * scale * 10)
 

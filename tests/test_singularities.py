@@ -68,14 +68,14 @@ def _cast(chain, dtype):
 
 def _position(chain, q):
     ee = jk.end_effector(chain, q)
-    return ee[:2] if chain.planar else ee[:3, 3]
+    return ee[:2] if isinstance(chain, jk.PlanarChain) else ee[:3, 3]
 
 
 def _losses(chain, q, target):
     """Scalar losses of one configuration: on fk, on the Jacobian, on an IK step."""
     e = target - _position(chain, q)
     jac = jk.jacobian(chain, q)
-    jp = jac[:2] if chain.planar else jac[:3]
+    jp = jac[:2] if isinstance(chain, jk.PlanarChain) else jac[:3]
     # a damped least-squares (Levenberg-Marquardt) step dq = J^T (J J^T + lam I)^-1 e
     lam = 1e-3
     step = jp.T @ jnp.linalg.solve(jp @ jp.T + lam * jnp.eye(jp.shape[0], dtype=q.dtype), e)
@@ -148,7 +148,7 @@ def test_ik_from_singular_starts(chains, kind, dtype):
     # a target straight along the arm (no first-order motion reaches it from a straight
     # or folded start: J^T e = 0, a stationary point that only a restart leaves)
     tips = np.asarray(jk.end_effector(chain, CONFIGS.astype(dtype)))
-    tips = tips[:, :2] if chain.planar else tips[:, :3, 3]
+    tips = tips[:, :2] if isinstance(chain, jk.PlanarChain) else tips[:, :3, 3]
     other = _target(kind, dtype)
     inward = (0.8 * tips[0]).astype(dtype)
     targets = np.concatenate([tips, np.tile(other, (n, 1)), np.tile(inward, (n, 1))])
@@ -163,7 +163,7 @@ def test_ik_from_singular_starts(chains, kind, dtype):
     assert np.all(np.asarray(res.iterations[:n]) == 0)  # already there: no step taken
     assert np.all(np.asarray(res.success)), res
     tip = np.asarray(jk.end_effector(chain, res.q))
-    tip = tip[:, :2] if chain.planar else tip[:, :3, 3]
+    tip = tip[:, :2] if isinstance(chain, jk.PlanarChain) else tip[:, :3, 3]
     assert np.all(np.linalg.norm(tip.astype(float) - targets, axis=-1) <= 1.01 * tol)
 
 

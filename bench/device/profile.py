@@ -32,9 +32,9 @@ from run_peers import UrdfChain  # noqa: E402
 import jaxkin as jk  # noqa: E402
 
 
-def ik_call(n: int, restarts: int, max_iters: int):
+def ik_call(args, n: int, restarts: int, max_iters: int):
     urdf = panda_urdf()
-    chain = jk.load(urdf, ee="panda_link8")
+    chain = apply_unroll_option(args, jk.load(urdf, ee="panda_link8"))
     lo, hi = (np.asarray(x, np.float64) for x in np.asarray(chain.limits).T)
     rng = np.random.default_rng(0)
     targets = UrdfChain(urdf, "panda_link8").fk(rng.uniform(lo, hi, (n, chain.dof)))
@@ -44,8 +44,8 @@ def ik_call(n: int, restarts: int, max_iters: int):
     return f, (jnp.asarray(targets, jnp.float32), jnp.asarray(q0, jnp.float32))
 
 
-def fk_call(n: int, *_):
-    chain = jk.load(panda_urdf(), ee="panda_link8")
+def fk_call(args, n: int, *_):
+    chain = apply_unroll_option(args, jk.load(panda_urdf(), ee="panda_link8"))
     lo, hi = (np.asarray(x, np.float32) for x in np.asarray(chain.limits).T)
     q = jnp.asarray(np.random.default_rng(0).uniform(lo, hi, (n, chain.dof)), jnp.float32)
     return jax.jit(lambda q: jk.fk(chain, q)), (q,)
@@ -61,9 +61,8 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=25)
     add_unroll_option(parser)
     args = parser.parse_args()
-    apply_unroll_option(args)
     make = ik_call if args.what == "ik" else fk_call
-    f, inputs = make(int(args.n), args.restarts, args.max_iters)
+    f, inputs = make(args, int(args.n), args.restarts, args.max_iters)
     for _ in range(3):
         jax.block_until_ready(f(*inputs))
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,11 +1,13 @@
 """The Levenberg-Marquardt iteration, written once: the damped step, the active set at
 the joint limits, the damping schedule and the end of an attempt.
 
-Everything is written on entries: a Jacobian is a list of m rows of n arrays
-(``jac[i][k]``), a residual a list of m arrays, q a list of n arrays, all of one shape
-(or scalars, broadcast). The XLA work queue (`jaxkin._ik.queue`) calls it on (B,)
-columns of its batch, the fused GPU kernel (`jaxkin._ik.fused`) on the per-thread
-vectors of its block, so both run the same arithmetic in the same order.
+The schedule (`damping`, `stalled`, the constants) serves both solvers. The step is
+written on entries: a Jacobian is a list of m rows of n arrays (``jac[i][k]``), a
+residual a list of m arrays, q a list of n arrays, all of one shape (or scalars). The
+fused GPU kernel (`jaxkin._ik.fused`) calls it on the per-thread vectors of its block;
+the XLA work queue (`jaxkin._ik.queue`) takes the same step in array form, which XLA's
+CPU backend runs 2x faster than these entries on (B,) columns.
+`tests/test_ik_fused.py` checks that both give the same answers and iteration counts.
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ def spd_solve_entries(a, b):
     A Cholesky factorization a = L L^T written out entry by entry. It keeps the reciprocal
     square roots of the pivots, so that it has m `rsqrt`s and no division: on a GPU every
     such operation whose result several entries use ends a fused kernel, and a chain of
-    them would be a chain of kernels. The fused IK kernel (`jaxkin._ik_fused`) calls this
+    them would be a chain of kernels. The fused IK kernel (`jaxkin._ik.fused`) calls this
     directly on its per-item vectors.
     """
     m = len(b)

@@ -46,7 +46,7 @@ def log(rot):
 
 def log_entries(r):
     """`log` on entries: ``r[i][j]`` arrays of one shape; returns the 3 entries of the
-    rotation vector (the fused IK kernel, `jaxkin._ik_fused`, calls this on per-item
+    rotation vector (the fused IK kernel, `jaxkin._ik.fused`, calls this on per-item
     vectors).
 
     Uses ``atan2(|v|, cos)`` for the angle, which is accurate near 0 and pi, and a
