@@ -8,7 +8,9 @@ write the same file, byte for byte, as an uninterrupted run. The one- and two-de
 runs start together; the killed run and its resume follow, compiled from the cache.
 """
 
+import importlib
 import os
+import shutil
 import subprocess
 import sys
 
@@ -18,7 +20,9 @@ import pytest
 
 from jaxkin import JaxkinError
 from jaxkin._cli import ik as _cli_ik
-from jaxkin._cli import main as _cli
+
+# the module, not the function `jaxkin._cli.main` that the package exports under its name
+_cli = importlib.import_module("jaxkin._cli.main")
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODEL = os.path.join(REPO, "tests", "models", "arm5.xml")
@@ -214,12 +218,30 @@ def test_bench_unknown_name(monkeypatch):
     assert "nosuch" in lines[0] and "fk" in lines[0]
 
 
-def test_bench_folder_not_found(tmp_path, monkeypatch):
-    # neither in the current folder, above it, nor next to the (installed) package
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(_cli, "__file__", str(tmp_path / "site" / "jaxkin" / "_cli" / "main.py"))
-    with pytest.raises(JaxkinError, match="bench: no bench/ folder"):
-        _cli._find_bench()
+def test_bench_in_an_installed_package_says_where_the_benchmarks_are(tmp_path):
+    # the package as a wheel installs it: a copy in site-packages, with no bench/ beside it,
+    # started from a folder outside any checkout
+    site = tmp_path / "site-packages"
+    shutil.copytree(
+        os.path.join(REPO, "jaxkin"), site / "jaxkin", ignore=shutil.ignore_patterns("__pycache__")
+    )
+    elsewhere = tmp_path / "work"
+    elsewhere.mkdir()
+    script = (
+        "import sys, jaxkin; from jaxkin._cli.main import main\n"
+        f"assert jaxkin.__file__.startswith({str(site)!r}), jaxkin.__file__\n"
+        "sys.exit(main(['bench']))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(site), "JAXKIN_CACHE_DIR": str(tmp_path / "cache")}
+    r = subprocess.run(
+        [sys.executable, "-c", script], cwd=elsewhere, env=env, capture_output=True, text=True
+    )
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and not r.stdout, (r.returncode, r.stderr)
+    line = lines[0]
+    assert line.startswith("jaxkin bench: error: ") and "error: bench:" not in line, line
+    # what is missing, where it was looked for, and where it is instead
+    assert all(w in line for w in ("installed package", "source repository", str(elsewhere)))
 
 
 def test_bench_folder_found_from_a_subfolder(monkeypatch):

@@ -55,9 +55,9 @@ def _find_bench() -> str:
         if os.path.isfile(os.path.join(folder, "_common.py")):
             return folder
     raise JaxkinError(
-        "bench: no bench/ folder (with _common.py) in the current folder, above it or next "
-        "to the jaxkin package; the benchmarks live in the source repository: run this "
-        "command from a checkout of it"
+        "the benchmarks live in jaxkin's source repository, not in the installed package: "
+        f"run 'jaxkin bench' in a checkout of it (no bench/ folder with _common.py in {here}, "
+        "above it or next to the package)"
     )
 
 
