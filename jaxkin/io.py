@@ -20,9 +20,12 @@ as joint waypoints of 2-link and 3-link arms with unit links.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.resources
 import os
+import zipfile
+import zlib
 
 import jax.numpy as jnp
 import numpy as np
@@ -34,6 +37,8 @@ __all__ = ["load_waypoints", "sample_names", "sample_waypoints", "save_waypoints
 
 _FORMATS = (".npz", ".csv", ".mat")
 _KEY = "waypoints"
+#: what reading a damaged .npz raises (a bad zip directory or member, a truncated array)
+_NPZ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
 
 
 def _path(path, name: str = "path") -> str:
@@ -59,16 +64,28 @@ def _scipy_io(path: str):
     return scipy.io
 
 
+@contextlib.contextmanager
+def _open_npz(path: str):
+    """`np.load` of an .npz archive, as a context (the `NpzFile`); raises one of
+    `_NPZ_ERRORS` for a damaged file or one that is not an archive (a bare .npy)."""
+    with open(path, "rb") as fh:  # ours to close, also when np.load fails
+        data = np.load(fh, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError("it holds a single .npy array, not an .npz archive of named arrays")
+        with data:
+            yield data
+
+
 def _read_npz(path: str, key: str | None):
     try:
-        with np.load(path, allow_pickle=False) as f:
+        with _open_npz(path) as f:
             keys = list(f.files)
             want = key if key is not None else _KEY
             if want in keys:
                 return np.asarray(f[want])
             if key is None and len(keys) == 1:
                 return np.asarray(f[keys[0]])
-    except (OSError, ValueError, EOFError) as exc:
+    except _NPZ_ERRORS as exc:
         raise JaxkinError(f"path {path!r}: not a readable .npz file ({exc})") from None
     raise JaxkinError(
         f"path {path!r}: expected an array named {want!r}"
@@ -85,32 +102,39 @@ def _is_number(cell: str) -> bool:
     return True
 
 
-def _read_csv(path: str):
+def _read_csv(path: str, label: str | None = None, what: str = "waypoints"):
+    """The numbers of a CSV file, (rows, columns) float64; errors start with `label`
+    (default ``path 'PATH'``) and name the line. Blank lines and ``#`` lines are
+    skipped, and so is a first row without any number in it (a header); any other
+    row must be as long as the first and hold only numbers."""
+    label = label or f"path {path!r}"
     rows, lines = [], []
     try:
         with open(path, newline="") as f:
-            for lineno, row in enumerate(csv.reader(f), start=1):
+            reader = csv.reader(f)
+            for row in reader:
                 cells = [c.strip() for c in row]
                 if not any(cells) or cells[0].startswith("#"):
                     continue
                 if not rows and not any(map(_is_number, cells)):
                     continue  # a header of column names
                 rows.append(cells)
-                lines.append(lineno)
+                lines.append(reader.line_num)
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise JaxkinError(f"path {path!r}: not a readable .csv file ({exc})") from None
+        raise JaxkinError(f"{label}: not a readable .csv file ({exc})") from None
     if not rows:
-        raise JaxkinError(f"path {path!r}: expected waypoints (one per line), found no rows")
+        raise JaxkinError(f"{label}: expected {what} (one per line), found no rows")
     width = len(rows[0])
     for cells, lineno in zip(rows, lines, strict=True):
         if len(cells) != width:
             raise JaxkinError(
-                f"path {path!r}: expected every row to have {width} values like the first, "
+                f"{label}: expected every row to have {width} values like the first, "
                 f"line {lineno} has {len(cells)} (ragged rows)"
             )
-        bad = [c for c in cells if not _is_number(c)]
+        bad = [(col, c) for col, c in enumerate(cells, start=1) if not _is_number(c)]
         if bad:
-            raise JaxkinError(f"path {path!r}: expected numbers, line {lineno} has {bad[0]!r}")
+            col, cell = bad[0]
+            raise JaxkinError(f"{label}: expected numbers, line {lineno} column {col} has {cell!r}")
     return np.asarray([[float(c) for c in cells] for cells in rows])
 
 

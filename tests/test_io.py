@@ -6,6 +6,7 @@ independent writer. The samples are checked with NumPy's closed-form fk of the
 planar arm and the arm's reach.
 """
 
+import io
 import sys
 
 import numpy as np
@@ -123,6 +124,44 @@ def test_bad_files(tmp_path):
     scipy.io.savemat(tmp_path / "s.mat", {"waypoints": {"a": 1.0}})
     with pytest.raises(jk.JaxkinError, match=r"s\.mat.*'waypoints'"):
         jk.io.load_waypoints(tmp_path / "s.mat")
+
+
+def damaged_npz(arr):
+    """name -> bytes of .npz files that NumPy's zip reader fails on in different ways."""
+    plain, packed, bare = io.BytesIO(), io.BytesIO(), io.BytesIO()
+    np.savez(plain, waypoints=arr)
+    np.savez_compressed(packed, waypoints=arr)
+    np.save(bare, arr)
+    plain, packed = plain.getvalue(), bytearray(packed.getvalue())
+    crc = bytearray(plain)
+    crc[len(plain) // 3] ^= 0xFF  # a byte of the array's data: the CRC check fails
+    packed[100] ^= 0xFF  # inside the deflate stream: zlib fails
+    return {
+        "npy_bytes": bare.getvalue(),  # np.load gives an ndarray, not an archive
+        "truncated": plain[: len(plain) // 2],  # no zip directory
+        "bad_crc": bytes(crc),
+        "bad_deflate": bytes(packed),
+    }
+
+
+@pytest.mark.parametrize("name", list(damaged_npz(A)))
+def test_damaged_npz(tmp_path, name):
+    p = tmp_path / f"{name}.npz"
+    p.write_bytes(damaged_npz(np.random.default_rng(1).normal(size=(50, 3)))[name])
+    with pytest.raises(jk.JaxkinError, match=rf"{name}\.npz.*not a readable \.npz"):
+        jk.io.load_waypoints(p)
+
+
+def test_csv_bad_first_row_names_its_line(tmp_path):
+    # a first row with a number in it is data, not a header: an empty cell or a short
+    # row is an error naming the line, never a row silently dropped
+    p = tmp_path / "f.csv"
+    p.write_text("0.3,,0.5\n1,2,3\n")
+    with pytest.raises(jk.JaxkinError, match=r"f\.csv.*line 1 column 2 has ''"):
+        jk.io.load_waypoints(p)
+    p.write_text("# x, y\n1,2\n3,4,5\n")
+    with pytest.raises(jk.JaxkinError, match=r"f\.csv.*2 values.*line 3 has 3"):
+        jk.io.load_waypoints(p)
 
 
 def test_bad_arguments_and_dof(tmp_path):
