@@ -5,6 +5,7 @@ cache in a temporary folder. Its summary.md is parsed and every number compared 
 closed form computed here in NumPy.
 """
 
+import importlib
 import os
 import re
 import subprocess
@@ -13,7 +14,9 @@ import sys
 import numpy as np
 import pytest
 
-from jaxkin._cli import main as _cli
+# the module: the package exports the function main under the same name
+_cli = importlib.import_module("jaxkin._cli.main")
+
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

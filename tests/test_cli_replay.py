@@ -1,9 +1,15 @@
 """`jaxkin replay`: a waypoint file replayed on the simulated arm, checked from its log."""
 
+import errno
+import importlib
+import os
+
 import numpy as np
 import pytest
 
-from jaxkin._cli import main as _cli
+# the module: the package exports the function main under the same name
+_cli = importlib.import_module("jaxkin._cli.main")
+
 
 WAYPOINTS = np.array([[0.5, 0.5], [-0.3, 1.0]])  # rad, 2 joints
 
@@ -59,3 +65,74 @@ def test_replay_missing_file(no_cache, tmp_path, capsys):
     assert _cli.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "none.csv" in err[0]
+
+
+def _one_error_line(capsys):
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err  # no progress line before the error
+    return lines[0]
+
+
+@pytest.mark.parametrize("rate", ["1e12", "1e308"])
+def test_replay_rate_too_high_for_memory(no_cache, tmp_path, capsys, rate):
+    # 2 segments of 0.5 s at 1e12 Hz: 1e12 samples, terabytes of log before anything else
+    path = tmp_path / "way.csv"
+    np.savetxt(path, WAYPOINTS, delimiter=",")
+    argv = ["replay", "--waypoints", str(path), "--out", str(tmp_path / "o"), "--rate", rate]
+    assert _cli.main([*argv, "--segment", "0.5"]) == 2
+    line = _one_error_line(capsys)
+    assert "--rate" in line and "samples" in line and "memory" in line, line
+    if rate == "1e12":
+        assert "1e+12 samples" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_replay_bad_profile_before_any_output(no_cache, tmp_path, capsys):
+    path = tmp_path / "way.csv"
+    np.savetxt(path, WAYPOINTS, delimiter=",")
+    argv = ["replay", "--waypoints", str(path), "--out", str(tmp_path / "o")]
+    with pytest.raises(SystemExit) as exc:
+        _cli.main([*argv, "--profile", "bogus"])
+    assert exc.value.code == 2
+    line = _one_error_line(capsys)
+    assert "--profile" in line and "bogus" in line and "min_jerk" in line, line
+    assert not (tmp_path / "o").exists()
+
+
+def test_replay_less_than_one_sample_per_segment(no_cache, tmp_path, capsys):
+    path = tmp_path / "way.csv"
+    np.savetxt(path, WAYPOINTS, delimiter=",")
+    argv = ["replay", "--waypoints", str(path), "--out", str(tmp_path / "o"), "--rate", "0.1"]
+    assert _cli.main(argv) == 2  # 2 s at 0.1 Hz: 0.2 samples a segment
+    assert "--rate" in _one_error_line(capsys)
+
+
+@pytest.mark.parametrize("damage", ["npy_bytes", "truncated"])
+def test_replay_damaged_npz(no_cache, tmp_path, capsys, damage):
+    path = tmp_path / "way.npz"
+    if damage == "npy_bytes":  # .npy bytes under an .npz name
+        with open(path, "wb") as fh:
+            np.save(fh, WAYPOINTS)
+    else:
+        np.savez(path, waypoints=WAYPOINTS)
+        path.write_bytes(path.read_bytes()[:100])
+    argv = ["replay", "--waypoints", str(path), "--out", str(tmp_path / "o")]
+    assert _cli.main(argv) == 2
+    line = _one_error_line(capsys)
+    assert "way.npz" in line and "not a readable .npz" in line, line
+
+
+def test_replay_full_disk_names_the_file(no_cache, tmp_path, capsys, monkeypatch):
+    # a write that fails for want of space raises an OSError naming no file
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    path = tmp_path / "way.csv"
+    np.savetxt(path, WAYPOINTS, delimiter=",")
+    monkeypatch.setattr(np, "savez", full)
+    out = tmp_path / "out"
+    argv = ["replay", "--waypoints", str(path), "--out", str(out), "--segment", "0.5"]
+    assert _cli.main(argv) == 2  # the same shapes as the round trip: no new compile
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"jaxkin replay: error: No space left on device: {out / 'replay.npz'}"

@@ -8,6 +8,7 @@ never touches global JAX settings) and reports bad input in one line, exit statu
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
@@ -20,6 +21,18 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+@contextlib.contextmanager
+def writing(path: str):
+    """Name `path` in an OSError raised inside that names no file (a full disk, ENOSPC,
+    fails a write, not the open), so that the error line says which file failed."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is not None:
+            raise
+        raise OSError(exc.errno, exc.strerror or str(exc), os.fspath(path)) from exc
 
 
 def _cache_dir() -> str:

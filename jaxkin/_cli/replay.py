@@ -8,10 +8,15 @@ Joint waypoints (W, n) drive a planar arm of n unit links (or ``--links``) throu
 arm draws straight lines through them (`jk.sim.play_through_workspace_waypoints`). DIR
 gets ``replay.png`` (commanded vs simulated paths, joints, torques), ``replay.gif`` (the
 arm moving) and ``replay.npz`` (the whole log: t, q_cmd, q, qd, tau, ee, ee_cmd).
+
+Every option is checked before anything is computed or printed, the number of samples
+too: W segments of M = round(segment * rate) samples, W M + 1 in all, whose log must
+fit in this machine's memory.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -19,8 +24,11 @@ import time
 import numpy as np
 
 from .._errors import JaxkinError
+from ..traj import PROFILES
+from .main import writing
 
 CONTROLLERS = ("position", "computed_torque")
+LOG = ("t", "q_cmd", "q", "qd", "tau", "ee", "ee_cmd")
 
 
 def add_parser(sub) -> None:
@@ -48,8 +56,9 @@ def add_parser(sub) -> None:
     p.add_argument("--rate", type=float, default=100.0, help="control rate in Hz (default 100)")
     p.add_argument(
         "--profile",
+        choices=PROFILES,
         default="linear",
-        help="time scaling: linear, trapezoid, cubic, quintic, min_jerk (default linear)",
+        help=f"time scaling: {', '.join(PROFILES)} (default linear)",
     )
     p.set_defaults(func=run)
 
@@ -66,10 +75,41 @@ def _links(text, n):
     return links
 
 
+def _memory_bytes() -> float:
+    """This machine's physical memory in bytes (1 TiB where the OS does not say)."""
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return 2.0**40
+
+
+def _check_samples(args, segments: int, joints: int) -> None:
+    """--segment and --rate give W segments of M = round(segment * rate) sample intervals,
+    T = W M + 1 samples (as `jk.traj` lays them out): at least one per segment, and few
+    enough that the log (float32: t, and q_cmd, q, qd, tau of `joints`, ee and ee_cmd
+    of 2 values a sample) fits in memory, a bound below what the replay needs."""
+    per = args.segment * args.rate
+    per = round(per) if math.isfinite(per) else math.inf
+    if per < 1:
+        raise JaxkinError(
+            f"--rate: {args.rate:g} Hz for --segment {args.segment:g} s is less than one "
+            "sample per segment; expected segment * rate >= 0.5"
+        )
+    samples = segments * per + 1
+    need = samples * 4.0 * (1 + 4 * joints + 4)
+    have = _memory_bytes()
+    if need > have:
+        raise JaxkinError(
+            f"--rate: {args.rate:g} Hz over {segments} segment(s) of {args.segment:g} s makes "
+            f"{samples:.3g} samples, whose log alone takes {need / 2**30:.3g} GiB, more than "
+            f"the {have / 2**30:.3g} GiB of memory here; lower --rate or --segment"
+        )
+
+
 def run(args) -> int:
     import jax.numpy as jnp
 
-    from .. import io, plot, sim
+    from .. import io, sim
     from .._model.planar import planar
 
     if os.path.exists(args.out) and not os.path.isdir(args.out):
@@ -87,6 +127,7 @@ def run(args) -> int:
             f"--links: {len(links)} lengths for waypoints of {way.shape[1]} joints "
             f"in {args.waypoints}"
         )
+    _check_samples(args, len(way), len(links))
     arm = planar(links)
     opts = dict(controller=args.controller, rate_hz=args.rate, profile=args.profile)
     os.makedirs(args.out, exist_ok=True)
@@ -105,11 +146,8 @@ def run(args) -> int:
     else:
         rep = sim.repeat_waypoints(arm, way, args.segment, **opts)
     elapsed = time.perf_counter() - start
-    log = {k: np.asarray(getattr(rep, k)) for k in ("t", "q_cmd", "q", "qd", "tau", "ee", "ee_cmd")}
-    np.savez(os.path.join(args.out, "replay.npz"), **log)
-    plot.replay(rep, chain=arm).savefig(os.path.join(args.out, "replay.png"), dpi=100)
-    every = max(1, len(log["t"]) // 120)  # about 120 frames
-    plot.animate(arm, log["q"], os.path.join(args.out, "replay.gif"), t=log["t"], every=every)
+    log = {k: np.asarray(getattr(rep, k)) for k in LOG}
+    _write_outputs(args.out, rep, arm, log)
     err = np.abs(log["q"] - log["q_cmd"]).max()
     tip = np.linalg.norm(log["ee"] - log["ee_cmd"], axis=-1).max()
     print(
@@ -120,3 +158,20 @@ def run(args) -> int:
     names = ("replay.png", "replay.gif", "replay.npz")
     print("wrote " + ", ".join(os.path.join(args.out, name) for name in names))
     return 0
+
+
+def _write_outputs(out: str, rep, arm, log: dict) -> None:
+    """replay.npz (the log), replay.png and replay.gif in the folder `out`; an OSError
+    (a full disk) names the file."""
+    from .. import plot
+
+    path = os.path.join(out, "replay.npz")
+    with writing(path):
+        np.savez(path, **log)
+    path = os.path.join(out, "replay.png")
+    with writing(path):
+        plot.replay(rep, chain=arm).savefig(path, dpi=100)
+    path = os.path.join(out, "replay.gif")
+    every = max(1, len(log["t"]) // 120)  # about 120 frames
+    with writing(path):
+        plot.animate(arm, log["q"], path, t=log["t"], every=every)
