@@ -3,14 +3,20 @@ argument errors in this process (through `_cli.main`).
 
 Targets are C MuJoCo positions (`mj_kinematics`) of random in-limit configurations of
 tests/models/arm5.xml; the answers are checked with C MuJoCo again. A run killed
-by SIGKILL after its first chunk (``JAXKIN_IK_KILL_AFTER=1``) and started again must
-write the same file, byte for byte, as an uninterrupted run. The one- and two-device
-runs start together; the killed run and its resume follow, compiled from the cache.
+from outside by SIGKILL once its first chunk file is on disk (26 chunks in all) and
+started again must write the same file, byte for byte, as an uninterrupted run. The
+one- and two-device runs start together; the killed run and its resume follow,
+compiled from the cache.
 """
 
+import errno
+import fcntl
+import importlib
 import os
 import subprocess
 import sys
+import threading
+import time
 
 import mujoco
 import numpy as np
@@ -18,12 +24,15 @@ import pytest
 
 from jaxkin import JaxkinError
 from jaxkin._cli import ik as _cli_ik
-from jaxkin._cli import main as _cli
+
+# the module: the package exports the function main under the same name
+_cli = importlib.import_module("jaxkin._cli.main")
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODEL = os.path.join(REPO, "tests", "models", "arm5.xml")
-N = 101  # not a multiple of the chunk (40) nor of two devices
-CHUNK = ["--chunk-size", "40"]
+N = 101  # not a multiple of the chunk (4) nor of two devices
+CHUNK = ["--chunk-size", "4"]
+N_CHUNKS = 26
 
 
 def mujoco_poses(q):
@@ -81,13 +90,25 @@ def runs(tmp_path_factory):
     done = {name: finish(proc) for name, proc in first.items()}
     # after "full": the compiled program comes from the cache
     out = ["--out", str(tmp / "resumed.npz")]
-    done["killed"] = finish(start([*ik, *out], tmp, {"JAXKIN_IK_KILL_AFTER": "1"}))
     partial = tmp / "resumed.npz.partial"
+    done["killed"] = kill_after_first_chunk(start([*ik, *out], tmp), partial)
     done["partial_files"] = sorted(os.listdir(partial)) if partial.is_dir() else []
     done["other_options"] = run_main([*ik[:-1], "2", *out])  # refuses before compiling
     done["resume"] = finish(start([*ik, *out], tmp))
     done["partial_after"] = partial.exists()
     return done, tmp, targets
+
+
+def kill_after_first_chunk(proc, partial):
+    """SIGKILL `proc` from outside as soon as its first chunk file is on disk, as a job
+    is killed. The run writes its 26 chunks a few ms apart (2.5 to 7 ms measured on
+    the CPU), and runs at the lowest priority, so the kill lands well before the last."""
+    os.setpriority(os.PRIO_PROCESS, proc.pid, 19)
+    first, deadline = partial / "chunk_000000.npz", time.monotonic() + 300
+    while proc.poll() is None and not first.exists() and time.monotonic() < deadline:
+        time.sleep(0.001)
+    proc.kill()
+    return finish(proc)
 
 
 def run_main(argv):
@@ -127,10 +148,16 @@ def test_uninterrupted_run_solves_targets(runs):
 def test_killed_run_resumes_to_the_same_file(runs):
     done, tmp, _ = runs
     assert done["killed"].returncode == -9, done["killed"].stderr
-    # the kill came after the first chunk: it is on disk, complete, beside the manifest
-    assert done["partial_files"] == ["chunk_000000.npz", "manifest.json"]
+    # the kill came after the first chunk and before the last: the chunks on disk are
+    # the first k, beside the manifest and the lock (and maybe one half-written
+    # temporary file, which the resume leaves alone)
+    files = [f for f in done["partial_files"] if not f.endswith(".tmp")]
+    chunks = [f for f in files if f.startswith("chunk_")]
+    assert 1 <= len(chunks) < N_CHUNKS, files
+    assert chunks == [f"chunk_{i:06d}.npz" for i in range(len(chunks))]
+    assert files == [*chunks, "lock", "manifest.json"]
     assert done["resume"].returncode == 0, done["resume"].stderr
-    assert "resumed          1 chunk(s)" in done["resume"].stdout
+    assert f"resumed          {len(chunks)} chunk(s)" in done["resume"].stdout
     assert (tmp / "full.npz").read_bytes() == (tmp / "resumed.npz").read_bytes()
     assert not done["partial_after"]
 
@@ -145,7 +172,7 @@ def test_two_devices_pad_and_match(runs):
     done, tmp, _ = runs
     r = done["two_devices"]
     assert r.returncode == 0, r.stderr
-    assert "on 2 cpu device(s)" in r.stdout and "chunk(s) of 40" in r.stdout
+    assert "on 2 cpu device(s)" in r.stdout and f"{N_CHUNKS} chunk(s) of 4" in r.stdout
     with np.load(tmp / "two.npz") as two, np.load(tmp / "full.npz") as one:
         assert two["q"].shape == (N, 5)
         # same seeds per chunk; per-target answers do not depend on the layout (q itself
@@ -225,3 +252,170 @@ def test_bench_folder_not_found(tmp_path, monkeypatch):
 def test_bench_folder_found_from_a_subfolder(monkeypatch):
     monkeypatch.chdir(os.path.join(REPO, "tests", "models"))
     assert _cli._find_bench() == os.path.join(REPO, "bench")
+
+
+# -- hostile input and files ---------------------------------------------------------------
+
+
+def ik_argv(targets, out, *extra):
+    return [
+        "ik",
+        "--model",
+        MODEL,
+        "--ee",
+        "tool",
+        "--targets",
+        str(targets),
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("0.3,,0.5\n1,2,3\n", ("line 1 column 2", "''")),  # not a header: data, malformed
+        ("0.3,0.5\n1,2,3\n", ("2 values like the first", "line 2 has 3")),  # a short first row
+        ("x,y,z\n1,2,3\n4,5\n", ("line 3 has 2",)),
+        ("", ("no rows",)),  # and no NumPy warning first (warnings are errors in the tests)
+    ],
+)
+def test_malformed_csv_is_one_line_naming_the_line(tmp_path, text, words):
+    (tmp_path / "t.csv").write_text(text)
+    status, lines = run_main(ik_argv(tmp_path / "t.csv", tmp_path / "x.npz"))
+    assert status == 2
+    assert len(lines) == 1 and "--targets" in lines[0], lines
+    assert all(w in lines[0] for w in words), lines
+
+
+@pytest.mark.parametrize("damage", ["scaled", "reflected"])
+def test_non_rigid_pose_targets_refused_before_solving(tmp_path, damage):
+    poses = np.tile(np.eye(4), (5, 1, 1))
+    poses[:, :3, 3] = [0.3, 0.0, 0.4]
+    if damage == "scaled":
+        poses[3, :3, :3] *= 1.05
+    else:
+        poses[3, 2, 2] = -1.0  # orthonormal, det -1
+    np.save(tmp_path / "p.npy", poses)
+    status, lines = run_main(
+        [*ik_argv(tmp_path / "p.npy", tmp_path / "x.npz"), "--chunk-size", "2"]
+    )
+    assert status == 2
+    assert len(lines) == 1 and "--targets (rows 2 to 3)" in lines[0], lines
+    assert "rigid" in lines[0]
+    assert not (tmp_path / "x.npz.partial").exists()
+
+
+def test_resume_refuses_a_changed_included_file(files, tmp_path, monkeypatch):
+    arm = (
+        '<mujoco><worldbody><body name="link"><joint name="j" axis="0 0 1"/>'
+        '<geom type="capsule" fromto="0 0 0 1 0 0" size="0.05"/>'
+        '<site name="tip" pos="{x} 0 0"/></body></worldbody></mujoco>'
+    )
+    (tmp_path / "arm.xml").write_text(arm.format(x=1))
+    (tmp_path / "top.xml").write_text('<mujoco><include file="arm.xml"/></mujoco>')
+    targets = tmp_path / "t.csv"
+    targets.write_text("1,0,0\n0,1,0\n")
+
+    def interrupted(*args):  # Ctrl-C once the manifest is written, before any chunk
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_cli_ik, "_solve_all", interrupted)
+    argv = ["ik", "--model", str(tmp_path / "top.xml"), "--ee", "tip"]
+    argv += ["--targets", str(targets), "--out", str(tmp_path / "x.npz")]
+    assert run_main(argv)[0] == 130
+    (tmp_path / "arm.xml").write_text(arm.format(x=1.1))  # the top-level file is unchanged
+    status, lines = run_main(argv)
+    assert status == 2 and len(lines) == 1 and "model_sha256" in lines[0], lines
+    (tmp_path / "arm.xml").write_text(arm.format(x=1))
+    assert run_main(argv)[0] == 130  # the same model again: resumes
+
+
+def damaged_npz(path, arrays, damage):
+    if damage == "npy_bytes":  # a bare .npy under an .npz name
+        with open(path, "wb") as fh:
+            np.save(fh, next(iter(arrays.values())))
+        return
+    np.savez(path, **arrays)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])  # truncated: no zip directory
+
+
+@pytest.mark.parametrize("damage", ["npy_bytes", "truncated"])
+def test_damaged_target_files(files, tmp_path, damage):
+    damaged_npz(tmp_path / "t.npz", {"targets": files[1]}, damage)
+    with pytest.raises(JaxkinError, match=r"--targets: cannot read .*t\.npz"):
+        _cli_ik.load_targets(str(tmp_path / "t.npz"))
+    with open(tmp_path / "zip.npy", "wb") as fh:  # an archive under a .npy name
+        np.savez(fh, targets=files[1])
+    with pytest.raises(JaxkinError, match=r"--targets: cannot read .*zip\.npy"):
+        _cli_ik.load_targets(str(tmp_path / "zip.npy"))
+
+
+def chunk_arrays(rows, dof):
+    return {
+        "q": np.zeros((rows, dof), np.float32),
+        "success": np.ones(rows, bool),
+        "pos_error": np.zeros(rows, np.float32),
+        "rot_error": np.zeros(rows, np.float32),
+        "iterations": np.ones(rows, np.int32),
+    }
+
+
+@pytest.mark.parametrize("damage", ["npy_bytes", "truncated", "text_q"])
+def test_damaged_chunk_files_are_solved_again(tmp_path, damage):
+    good = chunk_arrays(4, 5)
+    np.savez(tmp_path / "good.npz", **good)
+    assert _cli_ik._read_chunk(str(tmp_path / "good.npz"), 4, 5) is not None
+    path = tmp_path / "chunk.npz"
+    if damage == "text_q":
+        np.savez(path, **{**good, "q": np.full((4, 5), "0.0")})
+    else:
+        damaged_npz(path, good, damage)
+    assert _cli_ik._read_chunk(str(path), 4, 5) is None
+
+
+def test_second_run_on_one_output_refuses(files, tmp_path):
+    partial = tmp_path / "x.npz.partial"
+    partial.mkdir()
+    with open(partial / "lock", "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a run in progress holds it
+        status, lines = run_main(ik_argv(files[0] / "poses.csv", tmp_path / "x.npz"))
+    assert status == 2
+    assert len(lines) == 1 and "another jaxkin ik is writing" in lines[0], lines
+    assert os.listdir(partial) == ["lock"]
+
+
+def test_writers_of_one_file_do_not_share_a_temporary_file(tmp_path):
+    # two writers of one process (or of two hosts with the same pid) at once
+    path, errors = str(tmp_path / "c.npz"), []
+
+    def write(value):
+        try:
+            for _ in range(30):
+                _cli_ik._write_npz(path, {"a": np.full(20000, value)})
+        except Exception as exc:  # noqa: BLE001 - any failure is the collision
+            errors.append(exc)
+
+    threads = [threading.Thread(target=write, args=(v,)) for v in (1.0, 2.0)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    with np.load(path) as data:
+        assert np.all(data["a"] == data["a"][0]) and data["a"][0] in (1.0, 2.0)
+    assert os.listdir(tmp_path) == ["c.npz"]
+
+
+def test_full_disk_names_the_file(tmp_path, monkeypatch):
+    def full(*args, **kwargs):  # a write that fails for want of space names no file
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(np, "savez", full)
+    path = str(tmp_path / "chunk_000000.npz")
+    with pytest.raises(OSError) as info:
+        _cli_ik._write_npz(path, chunk_arrays(2, 5))
+    assert info.value.errno == errno.ENOSPC and info.value.filename == path
+    assert os.listdir(tmp_path) == []  # no temporary file left behind

@@ -2,39 +2,54 @@
 
 The targets are solved `--chunk-size` at a time. Each finished chunk is written at
 once to ``OUT.partial/chunk_NNNNNN.npz`` next to ``OUT``, beside a ``manifest.json``
-holding a hash of the model, the targets and the options. A run that is stopped
-(Ctrl-C, a killed job, a lost node) and started again with the same command keeps
-the chunks already on disk and solves only the rest; a restart with other inputs
-or options is refused, naming what differs. When every chunk is there, ``OUT`` is
-assembled and the side folder removed. Every file is written to a temporary name
-and renamed into place (`os.replace`), so none is ever seen half-written.
+holding a hash of the model (as MuJoCo compiled it, so an ``<include>``d file or a
+mesh counts too), the targets and the options. A run that is stopped (Ctrl-C, a
+killed job, a lost node) and started again with the same command keeps the chunks
+already on disk and solves only the rest (a chunk file that cannot be read back is
+solved again); a restart with other inputs or options is refused, naming what
+differs. When every chunk is there, ``OUT`` is assembled and the side folder
+removed. Every file is written to a temporary name of its own and renamed into
+place (`os.replace`), so none is ever seen half-written; while a run writes, it
+holds a lock on ``OUT.partial/lock`` (`fcntl.flock`, released when the process
+ends, however it ends), and a second run on the same ``OUT`` refuses to start.
+
+Targets are checked on the host before anything is solved: numbers only (a CSV
+row that is not a header of names is data, and a malformed one is an error naming
+its line), and pose targets must be rigid transforms, as `jk.ik` checks eagerly
+(the jitted solve here cannot).
 
 Chunks are laid across all devices (`jk.shard_batch`); a chunk is padded to a
 multiple of the device count (and the last chunk to the full chunk size, so the
 program compiles once) by repeating its last target, and the padding is dropped.
 With ``--restarts K`` chunk i draws its seeds from ``fold_in(key(seed), i)``, so
 the seeds, and the answers, do not depend on where a run was resumed.
-
-For tests only: ``JAXKIN_IK_KILL_AFTER=k`` makes the process SIGKILL itself right
-after writing its k-th chunk, as a killed job would be.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
+import secrets
 import shutil
-import signal
 import sys
 import time
 
 import numpy as np
 
 from .._errors import JaxkinError
+from ..io import _NPZ_ERRORS, _open_npz, _read_csv
+from .main import writing
+
+try:
+    import fcntl
+except ImportError:  # not POSIX (Windows): runs on one output are not locked
+    fcntl = None
 
 FIELDS = ("q", "success", "pos_error", "rot_error", "iterations")
-_FORMAT = 1  # of the manifest and the chunk files
+_KINDS = {"q": "f", "success": "b", "pos_error": "f", "rot_error": "f", "iterations": "iu"}
+_FORMAT = 2  # of the manifest and the chunk files (2: the model hash is of the compiled model)
 
 
 # -- input files -------------------------------------------------------------------------
@@ -44,33 +59,18 @@ def load_targets(path: str) -> np.ndarray:
     """Targets from .npy, .npz (the array "targets", or the only array) or .csv.
 
     CSV: one target per line, comma-separated; 3 columns (positions) or 16 (a 4x4
-    pose, row by row); a first line that is not numeric is taken as a header.
-    Returns (N, 3) positions or (N, 4, 4) poses as float64.
+    pose, row by row); a first line without any number in it is a header, and blank
+    and ``#`` lines are skipped. Returns (N, 3) positions or (N, 4, 4) poses as float64.
     """
     if not os.path.isfile(path):
         raise JaxkinError(f"--targets: no such file {path!r}")
     ext = os.path.splitext(path)[1].lower()
-    try:
-        if ext == ".npy":
-            arr = np.load(path, allow_pickle=False)
-        elif ext == ".npz":
-            with np.load(path, allow_pickle=False) as data:
-                names = list(data.keys())
-                name = "targets" if "targets" in names else (names[0] if len(names) == 1 else None)
-                if name is None:
-                    raise JaxkinError(
-                        f"--targets: {path!r} holds the arrays {names}; name the targets "
-                        "array 'targets' (or store only one array)"
-                    )
-                arr = data[name]
-        elif ext == ".csv":
-            arr = _load_csv(path)
-        else:
-            raise JaxkinError(f"--targets: expected a .npy, .npz or .csv file, got {path!r}")
-    except (ValueError, OSError, EOFError) as exc:
-        if isinstance(exc, JaxkinError):
-            raise
-        raise JaxkinError(f"--targets: cannot read {path!r} ({exc})") from None
+    if ext == ".csv":
+        arr = _read_csv(path, f"--targets {path!r}", "targets")
+    elif ext in (".npy", ".npz"):
+        arr = _read_array(path, ext)
+    else:
+        raise JaxkinError(f"--targets: expected a .npy, .npz or .csv file, got {path!r}")
     if arr.dtype.kind not in "iuf":
         raise JaxkinError(f"--targets: expected numbers, got an array of dtype {arr.dtype}")
     arr = np.asarray(arr, dtype=np.float64)
@@ -86,57 +86,110 @@ def load_targets(path: str) -> np.ndarray:
     return arr
 
 
-def _load_csv(path):
+def _read_array(path: str, ext: str) -> np.ndarray:
+    """The targets array of a .npy file, or of an .npz archive ("targets" or its only array)."""
     try:
-        return np.loadtxt(path, delimiter=",", ndmin=2)
-    except ValueError:
-        return np.loadtxt(path, delimiter=",", ndmin=2, skiprows=1)
+        if ext == ".npy":
+            with open(path, "rb") as fh:
+                return np.lib.format.read_array(fh, allow_pickle=False)
+        with _open_npz(path) as data:
+            names = list(data.files)
+            name = "targets" if "targets" in names else (names[0] if len(names) == 1 else None)
+            if name is None:
+                raise JaxkinError(
+                    f"--targets: {path!r} holds the arrays {names}; name the targets "
+                    "array 'targets' (or store only one array)"
+                )
+            return data[name]
+    except JaxkinError:
+        raise
+    except _NPZ_ERRORS as exc:
+        raise JaxkinError(f"--targets: cannot read {path!r} ({exc})") from None
 
 
-def _sha256_file(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+def _check_targets(chain, targets, kind: str, rows: int, dtype) -> None:
+    """`chain.check_target` on the host (rigid poses), `rows` targets at a time in the
+    dtype of the solve: `jk.ik` checks concrete targets eagerly, not under our jit."""
+    for lo in range(0, len(targets), rows):
+        block = targets[lo : lo + rows].astype(dtype)
+        chain.check_target(block, kind, f"--targets (rows {lo} to {lo + len(block) - 1})")
 
 
-# -- atomic files ------------------------------------------------------------------------
+def _model_sha256(path: str) -> str:
+    """SHA-256 of the model as MuJoCo compiled it (its binary MJB), so that every file
+    the compiler read (an ``<include>``, a mesh) counts, not only the top-level one."""
+    import mujoco
+
+    from .._model.load import compile_model
+
+    model = compile_model(os.path.abspath(path))
+    buf = np.empty(mujoco.mj_sizeModel(model), np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    return hashlib.sha256(buf).hexdigest()
 
 
-def _write_npz(path: str, arrays: dict) -> None:
-    """Write an .npz under a temporary name and rename it to `path` (atomic on POSIX)."""
-    tmp = f"{path}.tmp{os.getpid()}"
+# -- files on disk -----------------------------------------------------------------------
+
+
+def _write_atomic(path: str, write) -> None:
+    """`write(fh)` to a temporary file beside `path`, then rename it to `path` (atomic on
+    POSIX). The temporary name is new to this call (two writers never share one), and
+    an OSError names `path` (one from a full disk names no file)."""
+    tmp = f"{path}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
     try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        with writing(path):
+            with open(tmp, "xb") as fh:
+                write(fh)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
 
 
+def _write_npz(path: str, arrays: dict) -> None:
+    _write_atomic(path, lambda fh: np.savez(fh, **arrays))
+
+
 def _write_json(path: str, obj) -> None:
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(obj, fh, indent=1, sort_keys=True)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    text = json.dumps(obj, indent=1, sort_keys=True)
+    _write_atomic(path, lambda fh: fh.write(text.encode("utf-8")))
 
 
 def _read_chunk(path: str, rows: int, dof: int):
-    """The arrays of a finished chunk, or None if it is missing or unreadable."""
+    """The arrays of a finished chunk, or None if it is missing, unreadable or not one
+    (other names, shapes or kinds of dtype)."""
     try:
-        with np.load(path, allow_pickle=False) as data:
+        with _open_npz(path) as data:
             arrays = {name: data[name] for name in FIELDS}
-    except (OSError, KeyError, ValueError, EOFError):
+    except (KeyError, *_NPZ_ERRORS):
         return None
     if arrays["q"].shape != (rows, dof) or any(arrays[f].shape != (rows,) for f in FIELDS[1:]):
         return None
+    if any(arrays[f].dtype.kind not in kinds for f, kinds in _KINDS.items()):
+        return None
     return arrays
+
+
+@contextlib.contextmanager
+def _exclusive(folder: str, is_writer: bool):
+    """Hold the lock ``folder/lock`` (creating the folder) while the run writes there; a
+    second run on the same output is refused. Processes other than the writer do not lock."""
+    if not (is_writer and fcntl):
+        yield
+        return
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, "lock")
+    with open(path, "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise JaxkinError(
+                f"--out: another jaxkin ik is writing {folder[: -len('.partial')]!r} (it holds "
+                f"{path!r}); wait for it to finish, or give another --out"
+            ) from None
+        yield
 
 
 # -- progress ----------------------------------------------------------------------------
@@ -209,13 +262,41 @@ def _init_distributed(args) -> None:
         raise JaxkinError(f"--distributed: jax.distributed.initialize failed ({msg})") from None
 
 
-def _options(args, chain, kind) -> dict:
-    """Everything that decides the answers, as stored in (and checked against) the manifest."""
+def _check_options(args) -> None:
+    if args.chunk_size < 1:
+        raise JaxkinError(f"--chunk-size: expected a positive integer, got {args.chunk_size}")
+    if args.restarts < 0:
+        raise JaxkinError(f"--restarts: expected an integer >= 0, got {args.restarts}")
+    if args.tol is not None and not args.tol > 0:
+        raise JaxkinError(f"--tol: expected a positive number, got {args.tol}")
+    if args.max_iters is not None and args.max_iters < 1:
+        raise JaxkinError(f"--max-iters: expected a positive integer, got {args.max_iters}")
+
+
+def _check_paths(args) -> str:
+    """The side folder ``OUT.partial``, once --out and --model are usable."""
+    out = args.out
+    out_dir = os.path.dirname(os.path.abspath(out))
+    if os.path.isdir(out):
+        raise JaxkinError(f"--out: {out!r} is a folder; expected a file name (.npz)")
+    if not os.path.isdir(out_dir):
+        raise JaxkinError(f"--out: the folder {out_dir!r} does not exist")
+    folder = out + ".partial"
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise JaxkinError(f"--out: {folder!r} is in the way (a file, not a folder)")
+    if not os.path.isfile(args.model):
+        raise JaxkinError(f"--model: no such file {args.model!r}")
+    return folder
+
+
+def _manifest(args, chain, kind: str, targets, chunk: int) -> dict:
+    """Everything that decides the answers, as stored in (and checked against) the manifest;
+    `chunk` is the rows of a chunk file, which the device count can change."""
     import jax
 
     return {
         "format": _FORMAT,
-        "model_sha256": _sha256_file(args.model),
+        "model_sha256": _model_sha256(args.model),
         "ee": args.ee,
         "dof": chain.dof,
         "kind": kind,
@@ -226,12 +307,15 @@ def _options(args, chain, kind) -> dict:
         "max_iters": args.max_iters,
         "chunk_size": args.chunk_size,
         "x64": bool(jax.config.jax_enable_x64),
+        "targets_sha256": hashlib.sha256(np.ascontiguousarray(targets).data).hexdigest(),
+        "targets_shape": list(targets.shape),
+        "rows_per_chunk": chunk,
     }
 
 
 def _prepare_partial(folder: str, manifest: dict, is_writer: bool) -> None:
     path = os.path.join(folder, "manifest.json")
-    if os.path.isdir(folder) and os.path.exists(path):
+    if os.path.exists(path):
         try:
             with open(path, encoding="utf-8") as fh:
                 old = json.load(fh)
@@ -248,10 +332,7 @@ def _prepare_partial(folder: str, manifest: dict, is_writer: bool) -> None:
                 f"({', '.join(differs)} differ); rerun with the same ones to resume, or "
                 "delete that folder to start over"
             )
-        return
-    if os.path.exists(folder) and not os.path.isdir(folder):
-        raise JaxkinError(f"--out: {folder!r} is in the way (a file, not a folder)")
-    if is_writer:
+    elif is_writer:
         os.makedirs(folder, exist_ok=True)
         _write_json(path, manifest)
 
@@ -259,78 +340,57 @@ def _prepare_partial(folder: str, manifest: dict, is_writer: bool) -> None:
 def run(args) -> int:
     """The ``jaxkin ik`` command; returns the exit status."""
     _init_distributed(args)
-    if args.chunk_size < 1:
-        raise JaxkinError(f"--chunk-size: expected a positive integer, got {args.chunk_size}")
-    if args.restarts < 0:
-        raise JaxkinError(f"--restarts: expected an integer >= 0, got {args.restarts}")
-    if args.tol is not None and not args.tol > 0:
-        raise JaxkinError(f"--tol: expected a positive number, got {args.tol}")
-    if args.max_iters is not None and args.max_iters < 1:
-        raise JaxkinError(f"--max-iters: expected a positive integer, got {args.max_iters}")
-    out = args.out
-    out_dir = os.path.dirname(os.path.abspath(out))
-    if os.path.isdir(out):
-        raise JaxkinError(f"--out: {out!r} is a folder; expected a file name (.npz)")
-    if not os.path.isdir(out_dir):
-        raise JaxkinError(f"--out: the folder {out_dir!r} does not exist")
-    if not os.path.isfile(args.model):
-        raise JaxkinError(f"--model: no such file {args.model!r}")
+    _check_options(args)
+    folder = _check_paths(args)
     targets = load_targets(args.targets)
 
     import jax
 
     import jaxkin as jk
 
-    from .._shard import pad_rows, shard_batch
-
     chain = jk.load(args.model, ee=args.ee)
     kind = "position" if targets.ndim == 2 else "pose"
-    manifest = _options(args, chain, kind)
-    manifest["targets_sha256"] = hashlib.sha256(np.ascontiguousarray(targets).data).hexdigest()
-    manifest["targets_shape"] = list(targets.shape)
-
     devices = jax.device_count()
-    is_writer = jax.process_index() == 0
     chunk = -(-args.chunk_size // devices) * devices  # every device gets equal rows
-    # the rows of a chunk file, which the device count can change: part of the manifest
-    manifest["rows_per_chunk"] = chunk
-    size = len(targets)
+    dtype = np.float64 if jax.config.jax_enable_x64 else np.float32
+    _check_targets(chain, targets, kind, chunk, dtype)
+    manifest = _manifest(args, chain, kind, targets, chunk)
+    is_writer = jax.process_index() == 0
+    with _exclusive(folder, is_writer):
+        _prepare_partial(folder, manifest, is_writer)
+        if jax.process_count() > 1:
+            from jax.experimental import multihost_utils
+
+            multihost_utils.sync_global_devices("jaxkin ik: partial folder ready")
+        return _solve_all(args, chain, (targets, dtype, kind), chunk, folder, is_writer)
+
+
+def _solve_all(args, chain, work, chunk, folder, is_writer) -> int:
+    """Solve the chunks that are not on disk yet, then (process 0) assemble OUT and report.
+    `work`: the targets (N, ...) float64, the dtype of the solve and the target kind."""
+    import jax
+
+    import jaxkin as jk
+
+    from .._shard import pad_rows, shard_batch
+
+    targets, dtype, kind = work
+    size, devices = len(targets), jax.device_count()
     n_chunks = -(-size // chunk)
-    folder = out + ".partial"
-    _prepare_partial(folder, manifest, is_writer)
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
-        multihost_utils.sync_global_devices("jaxkin ik: partial folder ready")
-
     chunk_path = lambda i: os.path.join(folder, f"chunk_{i:06d}.npz")  # noqa: E731
     rows = lambda i: min(chunk, size - i * chunk)  # noqa: E731
     # decided once, before any chunk is written, so that all processes agree
     done = {i for i in range(n_chunks) if _read_chunk(chunk_path(i), rows(i), chain.dof)}
     resumed = len(done)
 
-    dt = np.float64 if jax.config.jax_enable_x64 else np.float32
-    solve = jax.jit(
-        lambda t, k: jk.ik(
-            chain,
-            t,
-            method=args.method,
-            restarts=args.restarts,
-            key=k,
-            tol=args.tol,
-            max_iters=args.max_iters,
-        )
-    )
+    opts = dict(method=args.method, restarts=args.restarts, tol=args.tol)
+    solve = jax.jit(lambda t, k: jk.ik(chain, t, key=k, max_iters=args.max_iters, **opts))
     key = jax.random.key(args.seed)
-    kill_after = int(os.environ.get("JAXKIN_IK_KILL_AFTER", "0") or 0)
     progress = Progress(n_chunks, "jaxkin ik", done=resumed)
     t0 = time.perf_counter()
     written = solved = 0
-    for i in range(n_chunks):
-        if i in done:
-            continue
-        block = targets[i * chunk : (i + 1) * chunk].astype(dt)
-        block, _ = pad_rows(block, chunk)
+    for i in sorted(set(range(n_chunks)) - done):
+        block, _ = pad_rows(targets[i * chunk : (i + 1) * chunk].astype(dtype), chunk)
         res = solve(shard_batch(block) if devices > 1 else block, jax.random.fold_in(key, i))
         arrays = {name: _to_host(getattr(res, name))[: rows(i)] for name in FIELDS}
         if is_writer:
@@ -338,8 +398,6 @@ def run(args) -> int:
         written += 1
         solved += rows(i)
         progress.update(resumed + written)
-        if kill_after and written >= kill_after:
-            os.kill(os.getpid(), signal.SIGKILL)
     progress.close()
     elapsed = time.perf_counter() - t0
     if not is_writer:  # process 0 assembles the file and reports
@@ -349,10 +407,15 @@ def run(args) -> int:
     if any(p is None for p in parts):
         raise JaxkinError(f"--out: a chunk in {folder!r} went missing while assembling")
     result = {name: np.concatenate([p[name] for p in parts]) for name in FIELDS}
-    _write_npz(out, result)
+    _write_npz(args.out, result)
     shutil.rmtree(folder, ignore_errors=True)
     _summary(
-        result, kind, (size, n_chunks, chunk, devices), (resumed, written, solved), elapsed, out
+        result,
+        kind,
+        (size, n_chunks, chunk, devices),
+        (resumed, written, solved),
+        elapsed,
+        args.out,
     )
     return 0
 
