@@ -214,9 +214,11 @@ def load_waypoints(path, *, key=None, dof=None):
     A JAX array of shape (W, n) in the default float dtype (float64 when
     `jax_enable_x64` is on), in the file's units (radians, meters).
 
-    Raises `JaxkinError`, naming the path, for a missing or unreadable file, an
-    unknown extension, a missing variable, ragged rows, wrong dimensions or
-    non-finite values; for a ``.mat`` file without scipy installed.
+    Raises `JaxkinError`, naming the path, for a missing or unreadable file (a
+    damaged ``.npz``, or one that holds a bare ``.npy``), an unknown extension, a
+    missing variable, a CSV line that is ragged or holds a non-number (naming the
+    line), wrong dimensions or non-finite values; for a ``.mat`` file without scipy
+    installed.
     """
     path = _path(path)
     if key is not None and not isinstance(key, str):
