@@ -58,7 +58,12 @@ def replay(
       from `jk.load` (the file's own model, its actuators replaced by torque motors).
     - `trajectory`: a `jk.traj.Trajectory` with (T, n) fields, or a batch of them of
       equal length and rate stacked on leading axes ((..., T, n); ``t`` (..., T) or
-      (T,)). T >= 2 samples, evenly spaced in ``t``.
+      (T,)). T >= 2 samples, evenly spaced in ``t``. The control rate is the
+      trajectory's static ``rate_hz`` (Hz; set by the `jk.traj` constructors), so the
+      replay runs under an outer `jax.jit` or `jax.vmap`, where ``t`` is traced and
+      taken as given; a concrete ``t`` must step by 1 / ``rate_hz``. A `Trajectory`
+      built without ``rate_hz`` has its rate read from its spacing, so its ``t`` must be
+      concrete.
     - `controller`: ``"position"`` (a PD servo, gains from the arm's inertia at the
       start), ``"computed_torque"`` (mass matrix and bias forces plus PD) or
       ``"torque"`` (open loop, the torques `tau` or the trajectory's inverse dynamics);
@@ -326,29 +331,53 @@ def _check_trajectory(chain, trajectory):
                 f"got shape {tuple(arr.shape)}"
             )
         fields[name] = arr
-    t = v.as_float(trajectory.t, "trajectory.t")
-    if v.is_tracer(t):
-        raise JaxkinError("trajectory: t must be concrete (replay reads the control rate from it)")
-    if t.shape[-1:] != q.shape[-2:-1]:
-        raise JaxkinError(
-            f"trajectory: expected t of shape (..., {q.shape[-2]}), got shape {tuple(t.shape)}"
-        )
+    t = _check_times(trajectory, q.shape)
     for name, arr in (("t", t), *fields.items()):
         # a batch's arrays are checked where they live (a bool comes back, not the batch)
         if not v.is_tracer(arr) and not v.all_finite(arr):
             raise JaxkinError(f"trajectory: expected finite values, {name} has NaN or inf")
+    first, tick = _control_tick(t, trajectory.rate_hz)
+    return first.astype(q.dtype), fields["q"], fields["qd"], fields["qdd"], tick
+
+
+def _check_times(trajectory, shape):
+    """`trajectory.t` (..., T) as an array, for q of shape (..., T, n)."""
+    t = v.as_float(trajectory.t, "trajectory.t")
+    if t.shape[-1:] != shape[-2:-1]:
+        raise JaxkinError(
+            f"trajectory: expected t of shape (..., {shape[-2]}), got shape {tuple(t.shape)}"
+        )
+    if trajectory.rate_hz is None and v.is_tracer(t):
+        raise JaxkinError(
+            "trajectory: t must be concrete (replay reads the control rate from it) when the "
+            "Trajectory has no rate_hz; build it with jk.traj or pass rate_hz= to replay it "
+            "under jit or vmap"
+        )
+    return t
+
+
+def _control_tick(t, rate):
+    """(the first row of `t` (T,), the tick in seconds).
+
+    The tick is 1 / `rate` (Hz) when the trajectory carries its rate, else the mean step
+    of a concrete `t`; a concrete `t` must step by it evenly in every row. A traced `t`
+    (under jit or vmap, with a rate) cannot be checked on the host and is taken as given.
+    """
     rows = jnp.reshape(t, (-1, t.shape[-1]))
+    if v.is_tracer(t):
+        return rows[0], 1.0 / rate
     first = np.asarray(rows[0], np.float64)
-    tick = float((first[-1] - first[0]) / (len(first) - 1))
+    tick = 1.0 / rate if rate is not None else float((first[-1] - first[0]) / (len(first) - 1))
     lo, hi, top = (float(x) for x in _step_range(rows))
     # float32 times carry rounding of a few ulps of the largest time
     slack = 1e-6 * tick + 8 * float(np.finfo(np.dtype(t.dtype)).eps) * top
     if not tick > 0 or max(hi - tick, tick - lo) > slack:
+        spacing = "evenly spaced and increasing" if rate is None else f"in steps of 1 / {rate} Hz"
         raise JaxkinError(
-            f"trajectory: expected t evenly spaced and increasing, the same in every row of a "
-            f"batch; got steps from {lo} to {hi} s"
+            f"trajectory: expected t {spacing}, the same in every row of a batch; got steps "
+            f"from {lo} to {hi} s"
         )
-    return first.astype(q.dtype), fields["q"], fields["qd"], fields["qdd"], tick
+    return first, tick
 
 
 @jax.jit

@@ -170,12 +170,13 @@ def repeat_waypoints(chain, waypoints, segment_duration=2.0, use_simulator=True,
 
 
 def _concat(first, rest):
-    """One trajectory: `first` up to its last sample, then `rest` (which starts there)."""
+    """One trajectory: `first` up to its last sample, then `rest` (which starts there, at
+    `first`'s rate)."""
     t = jnp.concatenate([first.t[:-1], rest.t + first.t[-1]])
     q, qd, qdd = (
         jnp.concatenate([getattr(first, f)[:-1], getattr(rest, f)]) for f in ("q", "qd", "qdd")
     )
-    return type(first)(t=t, q=q, qd=qd, qdd=qdd)
+    return type(first)(t=t, q=q, qd=qd, qdd=qdd, rate_hz=first.rate_hz)
 
 
 def _approach_then_draw(chain, points, q0, segment_duration, traj_kw):

@@ -94,7 +94,8 @@ def through_waypoints(
     - `blend`: the trapezoid's acceleration fraction, in (0, 0.5].
 
     **Returns:** a `Trajectory` with `t (..., T)` in seconds, `q`, `qd`, `qdd`
-    (..., T, n); batch axes are those of `waypoints` and `start` broadcast together.
+    (..., T, n) and the static `rate_hz` (Hz); batch axes are those of `waypoints` and
+    `start` broadcast together.
     """
     profile, blend = _check_profile_args(profile, blend)
     w = v.as_float(waypoints, "waypoints")
@@ -133,7 +134,7 @@ def through_waypoints(
     motion = partial(_joint_motion, m=m, rate=rate)
     out = jax.vmap(motion, (0, None, None, None, None, None))(flat, seg, local, t, profile, blend)
     tt, q, qd, qdd = (x.reshape(batch + x.shape[1:]) for x in out)
-    return Trajectory(t=tt, q=q, qd=qd, qdd=qdd)
+    return Trajectory(t=tt, q=q, qd=qd, qdd=qdd, rate_hz=rate)
 
 
 @partial(jax.jit, static_argnames=("kind", "m", "rate", "opts"))
@@ -201,7 +202,8 @@ def through_workspace_points(
     - `full_output`: also return the per-sample `IKResult` (shape (..., T)); never raise.
     - `**ik_opts`: passed to `jk.ik` (see `linear_workspace`).
 
-    **Returns:** a `Trajectory` (`t (..., T)`, `q`, `qd`, `qdd` (..., T, n)); with
+    **Returns:** a `Trajectory` (`t (..., T)`, `q`, `qd`, `qdd` (..., T, n), the static
+    `rate_hz`); with
     ``full_output=True``, ``(Trajectory, IKResult)``.
     """
     check_chain(chain)
@@ -236,5 +238,5 @@ def through_workspace_points(
             lambda i: f"sample {i} (t = {t[i]:.4g} s, on the way to points[{seg[i]}])",
         )
     reshape = partial(jax.tree_util.tree_map, lambda x: x.reshape(batch + x.shape[1:]))
-    traj = Trajectory(*reshape((tt, q, qd, qdd)))
+    traj = Trajectory(*reshape((tt, q, qd, qdd)), rate_hz=float(rate_hz))
     return (traj, reshape(res)) if full_output else traj
