@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from robot_files import ARM5
 
 import jaxkin as jk
 
@@ -16,7 +17,7 @@ def arm():
 
 @pytest.fixture(scope="module")
 def arm5():
-    return jk.load("tests/models/arm5.xml", ee="tool")
+    return jk.load(ARM5, ee="tool")
 
 
 def raises(argument, *fragments):

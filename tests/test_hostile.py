@@ -20,10 +20,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from robot_files import ARM5, MODELS
 
 import jaxkin as jk
-
-ARM5 = "tests/models/arm5.xml"
 
 
 @pytest.fixture(scope="module")
@@ -255,7 +254,7 @@ def test_bad_planar_model(kwargs, argument, fragment):
         (b"<mujoco/>", dict(ee="tool"), "path_or_xml", "bytes"),
         (None, dict(ee="tool"), "path_or_xml", "NoneType"),
         ("", dict(ee="tool"), "path_or_xml", "empty"),
-        ("tests/models", dict(ee="tool"), "path_or_xml", "directory"),
+        (MODELS, dict(ee="tool"), "path_or_xml", "directory"),
         ("<mujoco><worldbody>", dict(ee="tool"), "path_or_xml", "well-formed"),
         ("<html/>", dict(ee="tool"), "path_or_xml", "html"),
         ("<mujoco><worldbody/></mujoco>", dict(ee="tool"), "ee", "no body or site"),

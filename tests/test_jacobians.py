@@ -11,10 +11,9 @@ import mujoco
 import numpy as np
 import pytest
 from planar_specs import PLANAR_SPECS
+from robot_files import ARM5
 
 import jaxkin as jk
-
-ARM5 = "tests/models/arm5.xml"
 
 
 def _everything(chain, q):

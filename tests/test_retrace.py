@@ -19,10 +19,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from jax import monitoring
+from robot_files import ARM5
 
 import jaxkin as jk
 
-ARM5 = "tests/models/arm5.xml"
 TRACE = "/jax/core/compile/jaxpr_trace_duration"
 COMPILE = "/jax/core/compile/backend_compile_duration"
 

@@ -12,6 +12,7 @@ An MJX step takes long to compile on a CPU, so every replay here has the same sh
 import mujoco
 import numpy as np
 import pytest
+from robot_files import ARM5
 
 import jaxkin as jk
 from jaxkin.sim import _replay
@@ -132,7 +133,7 @@ def test_model_prismatic_offsets_base_and_options():
 
 
 def test_model_of_a_loaded_chain_has_motors_on_its_joints():
-    chain = jk.load("tests/models/arm5.xml", ee="tool")
+    chain = jk.load(ARM5, ee="tool")
     model, qadr, dadr = arm_model(chain, torque_limit=np.full(5, 3.0))
     assert model.nu == 5
     names = [
@@ -143,7 +144,7 @@ def test_model_of_a_loaded_chain_has_motors_on_its_joints():
     assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
     assert not model.geom_contype.any() and not model.geom_conaffinity.any()
     # the file's own bodies and joints, untouched: the same tip and masses as the file's model
-    own = mujoco.MjModel.from_xml_path("tests/models/arm5.xml")
+    own = mujoco.MjModel.from_xml_path(ARM5)
     np.testing.assert_array_equal(model.body_mass, own.body_mass)
     data, own_data = mujoco.MjData(model), mujoco.MjData(own)
     q = np.array([0.3, -0.4, 0.1, 0.5, -0.2])

@@ -10,10 +10,10 @@ import jax
 import mujoco
 import numpy as np
 import pytest
+from robot_files import ARM5
 
 import jaxkin as jk
 
-ARM5 = "tests/models/arm5.xml"
 METHODS = ("analytic", "autodiff", "fd")
 B = 6  # one batch size: one compile per chain structure
 

@@ -7,10 +7,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from robot_files import ARM5
 
 import jaxkin as jk
 
-ARM5 = "tests/models/arm5.xml"
 METHODS = ("analytic", "autodiff", "fd")
 
 
