@@ -14,14 +14,60 @@ def wrap(angle):
     return jnp.where(wrapped <= -np.pi, wrapped + 2 * np.pi, wrapped)  # atan2(-0., -1) = -pi
 
 
+#: |x| below which the polynomial path of `sincos` is accurate (Cody-Waite reduction:
+#: the products k * (piece of pi/2) are exact only for small k)
+POLY_RANGE = 8192.0
+
+
 @jax.custom_jvp
 def sincos(x):
     """(sin x, cos x), vectorizable: XLA's CPU backend calls scalar libm for jnp.sin/cos.
 
-    Cody-Waite reduction by pi/2, then Cephes' minimax polynomials on [-pi/4, pi/4].
-    Measured against long-double references: within 1.6 ulp for |x| < 7, and an
-    absolute error under 0.8 eps (float eps) for |x| < 1e4 (float32) or 1e6 (float64).
+    On a CPU, when every |x| is below `POLY_RANGE`, a polynomial (`_sincos_poly`); else,
+    and on other backends, ``jnp.sin`` and ``jnp.cos``, which reduce their argument
+    exactly. The choice is one `lax.cond` for the whole array (also under `vmap`, whose
+    batch it sees whole), so a huge, infinite or NaN angle anywhere costs the libm path
+    for that call but never a wrong answer: against NumPy in float64 the result is within
+    1 eps (float eps) for any finite x, NaN for NaN or +-inf.
     The derivative is defined as (cos x, -sin x) of the same values.
+    """
+    return _sincos_values(x)
+
+
+@sincos.defjvp
+def _sincos_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    s, c = sincos(x)
+    return (s, c), (c * dx, -s * dx)
+
+
+def _libm(x):
+    return jnp.sin(x), jnp.cos(x)
+
+
+def _on_cpu(x):
+    in_range = jnp.all(jnp.abs(x) < POLY_RANGE)  # False for NaN and inf
+    return jax.lax.cond(in_range, _sincos_poly, _libm, x)
+
+
+@jax.custom_batching.custom_vmap
+def _sincos_values(x):
+    return jax.lax.platform_dependent(x, cpu=_on_cpu, default=_libm)
+
+
+@_sincos_values.def_vmap
+def _sincos_values_vmap(axis_size, in_batched, x):
+    """Elementwise: the batched array is computed whole (one range check for the batch;
+    a vmapped `lax.cond` would compute both paths)."""
+    return _sincos_values(x), (in_batched[0], in_batched[0])
+
+
+def _sincos_poly(x):
+    """Cody-Waite reduction by pi/2, then Cephes' minimax polynomials on [-pi/4, pi/4].
+
+    Measured against long-double references: within 1.6 ulp for |x| < 7, and an
+    absolute error under 0.8 eps for |x| < 1e4 (float32) or 1e6 (float64); beyond,
+    the reduction loses digits (at 1e9 in float32 it is no sine at all).
     """
     k = jnp.round(x * (2 / np.pi))
     if x.dtype == jnp.float32:
@@ -73,10 +119,3 @@ def sincos(x):
     return jnp.where(quadrant >= 2, -sin, sin), jnp.where(
         (quadrant == 1) | (quadrant == 2), -cos, cos
     )
-
-
-@sincos.defjvp
-def _sincos_jvp(primals, tangents):
-    (x,), (dx,) = primals, tangents
-    s, c = sincos(x)
-    return (s, c), (c * dx, -s * dx)
