@@ -236,6 +236,8 @@ def test_planar_model_inputs():
         (dict(link_lengths=[1.0, 1.0], base=[[0.0, 0.0, 0.0]]), "base", r"\(1, 3\)"),
         (dict(link_lengths=[1.0, 1.0], offsets=[True, False]), "offsets", "bool"),
         (dict(link_lengths=[1.0, 1.0], limits=[[0, 1], [1, np.nan]]), "limits", "NaN"),
+        (dict(link_lengths=[1.0, 1.0], limits=[[np.inf, np.inf], [0, 1]]), "limits", "< inf"),
+        (dict(link_lengths=[1.0, 1.0], limits=[[0, 1], [-np.inf, -np.inf]]), "limits", "> -inf"),
         (dict(link_lengths=[1.0, 1.0], limits=np.zeros((0, 2))), "limits", r"\(0, 2\)"),
         (dict(link_lengths=[1.0, 1.0], link_masses=[1.0, -1.0]), "link_masses", ">= 0"),
         (dict(link_lengths=[1.0, 1.0], ee_mass=np.inf), "ee_mass", "finite"),

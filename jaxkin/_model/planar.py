@@ -235,7 +235,8 @@ def planar(
       default zeros.
     - `base`: (3,) the root pose [x, y, theta] (m, m, rad).
     - `limits`: (n, 2) lower and upper bounds per joint (rad for R, m for P);
-      default unlimited (-inf, inf). Use +-inf for one-sided limits.
+      default unlimited (-inf, inf). Use +-inf for one-sided limits; lower <= upper,
+      a lower limit below inf and an upper one above -inf (a range holding some value).
     - `link_masses`: (n,) kg, uniform rods (simulator only); default 1 kg per meter of link.
     - `joint_masses`: (n,) kg point masses at the joints (simulator only); default zeros.
     - `ee_mass`: kg point mass at the tip (simulator only).
@@ -291,6 +292,10 @@ def planar(
             )
         if not v.is_tracer(lim):
             arr = np.asarray(lim)
-            if np.any(np.isnan(arr)) or np.any(arr[:, 0] > arr[:, 1]):
-                raise JaxkinError(f"limits: expected lower <= upper and no NaN, got {arr.tolist()}")
+            empty = (arr[:, 0] == np.inf) | (arr[:, 1] == -np.inf)  # no value lies within
+            if np.any(np.isnan(arr)) or np.any(arr[:, 0] > arr[:, 1]) or np.any(empty):
+                raise JaxkinError(
+                    "limits: expected lower <= upper, no NaN, lower < inf and upper > -inf, "
+                    f"got {arr.tolist()}"
+                )
     return PlanarChain(lengths, offsets, base, lim, link_masses, joint_masses, ee_mass, joints)
