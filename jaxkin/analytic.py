@@ -10,7 +10,10 @@ branch is the closest reach (the arm stretched or folded towards the target) wit
 ``valid=False``. A branch that reaches the target but lies outside the joint range
 (the slide of a prismatic joint) is returned as computed, with ``valid=False``. A
 non-finite target or length (possible only inside `jit`, where values cannot be
-checked on the host) gives finite zeros-based output with ``valid=False``.
+checked on the host) gives finite zeros-based output with ``valid=False``. ``valid``
+implies finite: a target so far away that its squared distance overflows the dtype
+(beyond ~1.8e19 m in float32, ~1.3e154 m in float64) gives ``valid=False`` on every
+branch, whatever the branch holds (NaN or inf among them).
 
 The default ``tol`` is ``100 * machine_eps * (arm size + target distance)``, in the
 dtype of the inputs: validity means "reached up to rounding". At the workspace
@@ -140,6 +143,17 @@ def _tol(tol, dt, scale):
     return float(tol)
 
 
+def _within(err, tol):
+    """err <= tol, and False where the tolerance overflowed (the default tol grows with
+    the target's distance, whose square overflows beyond ~1.8e19 m in float32)."""
+    return (err <= tol) & jnp.isfinite(tol)
+
+
+def _finite(sols, valid):
+    """`valid` only for branches whose entries are all finite: valid implies finite."""
+    return sols, valid & jnp.all(jnp.isfinite(sols), -1)
+
+
 def _snap_band(tol, dt, scale):
     """Distance from the workspace boundary treated as on it: a few roundings, <= tol."""
     band = 8.0 * float(jnp.finfo(dt).eps) * scale
@@ -197,7 +211,7 @@ def _two_link(x, y, l1, l2, tol, extra_scale=0.0):
     # anywhere, when r = 0): the residual is the gap between the two distances
     err = jnp.abs(_safe_norm(p, q) - r[..., None])
     tol = _tol(tol, x.dtype, lsum + r + extra_scale)
-    reach = err <= jnp.asarray(tol, x.dtype)[..., None]
+    reach = _within(err, jnp.asarray(tol, x.dtype)[..., None])
     return theta1, theta2, reach
 
 
@@ -232,7 +246,7 @@ def two_link(target_xy, l1, l2, *, tol=None):
 def _two_link_solve(t, a1, a2, *, tol):
     (x, y, a1, a2), _, ok = _prepare(t, (a1, a2))
     th1, th2, reach = _two_link(x, y, a1, a2, tol)
-    return jnp.stack([th1, th2], -1), reach & ok[..., None]
+    return _finite(jnp.stack([th1, th2], -1), reach & ok[..., None])
 
 
 def three_link(target_pose, l1, l2, l3, *, tol=None):
@@ -268,7 +282,7 @@ def _three_link_solve(t, a1, a2, a3, *, tol):
     wx, wy = x - a3 * jnp.cos(phi), y - a3 * jnp.sin(phi)
     th1, th2, reach = _two_link(wx, wy, a1, a2, tol, extra_scale=a3)
     th3 = wrap(phi[..., None] - th1 - th2)
-    return jnp.stack([th1, th2, th3], -1), reach & ok[..., None]
+    return _finite(jnp.stack([th1, th2, th3], -1), reach & ok[..., None])
 
 
 def _d_range(d_range):
@@ -332,8 +346,8 @@ def _pr_solve(t, a1, lo, hi, *, tol):
     # the tip reaches (x, y) exactly when |x| <= l1; beyond, it stops |x| - l1 short
     err = jnp.maximum(ax - a1, 0.0)[..., None]
     tol = jnp.asarray(_tol(tol, dt, a1 + _safe_norm(x, y)), dt)[..., None]
-    valid = (err <= tol) & (d >= lo[..., None] - tol) & (d <= hi[..., None] + tol)
-    return jnp.stack([d, theta], -1), valid & ok[..., None]
+    valid = _within(err, tol) & (d >= lo[..., None] - tol) & (d <= hi[..., None] + tol)
+    return _finite(jnp.stack([d, theta], -1), valid & ok[..., None])
 
 
 def rpr(target_pose, l3, d_min=0.0, *, tol=None):
@@ -384,8 +398,8 @@ def _rpr_solve(t, a3, dm, *, tol):
     d2 = jnp.stack([rho, -rho], -1)
     th3 = wrap(th_e[..., None] - th1)
     tol = jnp.asarray(_tol(tol, dt, a3 + _safe_norm(x, y)), dt)[..., None]
-    valid = d2 >= dm[..., None] - tol
-    return jnp.stack([th1, d2, th3], -1), valid & ok[..., None]
+    valid = (d2 >= dm[..., None] - tol) & jnp.isfinite(tol)
+    return _finite(jnp.stack([th1, d2, th3], -1), valid & ok[..., None])
 
 
 # -- the matching chains ------------------------------------------------------------------

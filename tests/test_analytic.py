@@ -274,6 +274,24 @@ def test_non_finite_target(bad):
             assert not np.any(np.asarray(valid)), fn.__name__
 
 
+@pytest.mark.parametrize("dtype, far", [(np.float32, 2e19), (np.float64, 1e160)])
+def test_valid_implies_finite_for_huge_targets(dtype, far):
+    """Targets whose squared distance overflows: no NaN or inf branch is flagged valid,
+    and the unreachable ones (farther than the arm reaches) are never valid."""
+    calls = {
+        "two_link": (A.two_link, ([far, 0.0], 1.0, 1.0), True),
+        "three_link": (A.three_link, ([far, -far, 0.0], 1.0, 1.0, 1.0), True),
+        "pr": (A.pr, ([far, 0.0], 1.0), True),  # |x| > l1
+        "rpr": (A.rpr, ([far, far, 0.0], 1.0), False),  # reachable by a long slide
+    }
+    for name, (fn, (target, *lengths), unreachable) in calls.items():
+        sols, valid = fn(np.array(target, dtype), *lengths)
+        sols, valid = np.asarray(sols), np.asarray(valid)
+        assert np.all(np.isfinite(sols[valid])), name
+        if unreachable:
+            assert not valid.any(), name
+
+
 def test_nan_length_under_jit():
     sols, valid = jax.jit(A.two_link)(jnp.array([0.5, 0.5]), jnp.nan, 1.0)
     assert np.all(np.isfinite(np.asarray(sols))) and not np.any(np.asarray(valid))
