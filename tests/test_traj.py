@@ -9,6 +9,8 @@ few module-scoped results of one shape each.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -455,6 +457,21 @@ def test_check_limits_trapezoid_closed_form():
     assert (sd > 0.55).sum() == 117  # samples 0.42 s ... 1.58 s
     assert float(bad.first_time) == pytest.approx(0.42)
     assert "joint 0 velocity" in bad.summary()
+
+
+@pytest.mark.parametrize("field, bad", [("q", np.nan), ("qd", np.nan), ("qd", np.inf)])
+def test_check_limits_flags_non_finite_samples(field, bad):
+    """A NaN or inf sample is a violation, with limits or without, from that sample on."""
+    tr = _one_joint("trapezoid")
+    values = np.array(getattr(tr, field))
+    values[50, 0] = bad
+    tr = dataclasses.replace(tr, **{field: jnp.asarray(values)})
+    for limits in ({"velocity": 100.0}, {}):
+        rep = jk.traj.check_limits(tr, **limits)
+        assert not bool(rep.ok), rep.summary()
+        assert bool(rep.mask[50, 0]) and not bool(rep.mask[:50].any())
+        assert float(rep.first_time) == pytest.approx(float(tr.t[50]))
+        assert "non-finite" in rep.summary()
 
 
 def test_check_limits_jerk_and_jumps():

@@ -57,8 +57,13 @@ class LimitReport:
             mask = np.asarray(getattr(self, name + "_mask"))
             for j in np.flatnonzero(mask.any(0)):
                 k = int(np.argmax(mask[:, j]))
+                what = (
+                    f"peak {peak[j]:.4g} > limit {lim[j]:.4g}"
+                    if np.isfinite(peak[j])
+                    else f"non-finite values (limit {lim[j]:.4g})"
+                )
                 lines.append(
-                    f"  joint {j} {name}: peak {peak[j]:.4g} > limit {lim[j]:.4g} "
+                    f"  joint {j} {name}: {what} "
                     f"({int(mask[:, j].sum())} samples, first at sample {k})"
                 )
         return "\n".join(lines)
@@ -119,6 +124,11 @@ def _jumps(x, xd, h, at_rest: bool, rest_x):
     return _per_sample(jnp.abs(res), index, x.shape[0])
 
 
+def _exceeds(x, limit):
+    """x > limit, or x not finite (a NaN or inf sample is a violation, limit or none)."""
+    return ~(jnp.isfinite(x) & (x <= limit))
+
+
 def _check_one(tr: Trajectory, vlim, alim, jlim, at_rest: bool):
     h = tr.t[1] - tr.t[0]
     # jumps that the sampled derivatives do not explain: a step in q (a "step" motion,
@@ -131,7 +141,7 @@ def _check_one(tr: Trajectory, vlim, alim, jlim, at_rest: bool):
     vel = jnp.maximum(jnp.abs(tr.qd), q_jump / h)
     acc = jnp.maximum(jnp.abs(tr.qdd), jnp.maximum(qd_jump / h, q_jump / h**2))
     jerk = jnp.maximum(qdd_step / h, qd_jump / h**2)
-    vm, am, jm = vel > vlim, acc > alim, jerk > jlim
+    vm, am, jm = _exceeds(vel, vlim), _exceeds(acc, alim), _exceeds(jerk, jlim)
     mask = vm | am | jm
     anywhere = jnp.any(mask, -1)
     first = jnp.where(jnp.any(anywhere), tr.t[jnp.argmax(anywhere)], jnp.nan)
@@ -168,7 +178,9 @@ def check_limits(trajectory, *, velocity=None, acceleration=None, jerk=None, at_
     ``"linear"`` profile at a waypoint) is an acceleration step / h and a jerk step / h^2.
     With `at_rest` the arm rests (qd = qdd = 0) before the first sample and after the
     last, so starting or stopping in motion counts too (at the first or last sample).
-    The samples are taken to be evenly spaced (`t[1] - t[0]`).
+    The samples are taken to be evenly spaced (`t[1] - t[0]`). A NaN or inf sample (of
+    `t`, `q`, `qd` or `qdd`) is a violation of every quantity it reaches, with limits
+    or without: `ok` is False there.
 
     **Arguments:**
 
