@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import sysconfig
 
 import jax
 import mujoco
@@ -243,6 +244,55 @@ def test_ball_joint_on_the_path():
     with pytest.raises(jk.JaxkinError, match=r"^ee: .*ball joint 'shoulder' of body 'upper'"):
         jk.load(BALL, ee="lower")
     assert jk.load(BALL, ee="lower", base="upper").joint_names == ("elbow",)
+
+
+PANDA = os.path.join(
+    sysconfig.get_paths()["purelib"],
+    "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf",
+)
+_LINK = (
+    '<link name="{}"><inertial><mass value="1"/>'
+    '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+)
+_JOINT = (
+    '<joint name="{name}" type="revolute"><parent link="{parent}"/><child link="{child}"/>'
+    '<origin xyz="1 0 0"/><axis xyz="0 0 1"/>'
+    '<limit lower="{lower}" upper="{upper}" effort="1" velocity="1"/>{extra}</joint>'
+)
+
+
+def _urdf(j2_lower, j2_upper, j2_extra=""):
+    """base -> l1 (j1, limits [-1, 1]) -> l2 (j2 as given) -> l3 (j3, limits [-2, 2])."""
+    joints = [
+        _JOINT.format(name="j1", parent="base", child="l1", lower=-1, upper=1, extra=""),
+        _JOINT.format(name="j2", parent="l1", child="l2", lower=j2_lower, upper=j2_upper,
+                      extra=j2_extra),
+        _JOINT.format(name="j3", parent="l2", child="l3", lower=-2, upper=2, extra=""),
+    ]  # fmt: skip
+    links = "".join(_LINK.format(n) for n in ("base", "l1", "l2", "l3"))
+    return f'<robot name="r">{links}{"".join(joints)}</robot>'
+
+
+def test_mimic_joint_on_the_path_is_refused():
+    mimic = _urdf(-1, 1, '<mimic joint="j1" multiplier="2"/>')
+    with pytest.raises(jk.JaxkinError, match=r"^ee: .*'j2', coupled to 'j1'"):
+        jk.load(mimic, ee="l3")
+    assert jk.load(mimic, ee="l1").joint_names == ("j1",)  # the follower is off the path
+    # the Panda's second finger mimics the first: the arm and the first finger still load
+    assert jk.load(PANDA, ee="panda_hand").dof == 7
+    assert jk.load(PANDA, ee="panda_leftfinger").joint_names[-1] == "panda_finger_joint1"
+    with pytest.raises(jk.JaxkinError, match=r"^ee: .*'panda_finger_joint2', coupled"):
+        jk.load(PANDA, ee="panda_rightfinger")
+
+
+def test_locked_and_reversed_urdf_limits_are_refused():
+    with pytest.raises(jk.JaxkinError, match=r"^ee: .*'j2' with lower == upper == 0.5"):
+        jk.load(_urdf(0.5, 0.5), ee="l3")
+    with pytest.raises(jk.JaxkinError, match=r"^ee: joint 'j2' has lower limit 1.0 > upper"):
+        jk.load(_urdf(1, -1), ee="l3")
+    assert jk.load(_urdf(1, -1), ee="l1").joint_names == ("j1",)  # off the path
+    limits = np.asarray(jk.load(_urdf(-0.5, 0.5), ee="l3").limits)
+    np.testing.assert_array_equal(limits, [[-1, 1], [-0.5, 0.5], [-2, 2]])
 
 
 def test_base_not_an_ancestor_of_ee():

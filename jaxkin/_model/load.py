@@ -59,6 +59,34 @@ def compile_model(source: str):
     """
     import mujoco
 
+    root, text, path = read_source(source)
+    if root.tag == "robot":
+        text, path = prepare_urdf(root), None
+    try:
+        try:
+            if path is not None:
+                return mujoco.MjModel.from_xml_path(path)
+            return mujoco.MjModel.from_xml_string(text)
+        except ValueError as exc:
+            # common in URDFs whose only geometry is the meshes dropped above
+            if "mass and inertia" not in str(exc):
+                raise
+        spec = (
+            mujoco.MjSpec.from_file(path) if path is not None else mujoco.MjSpec.from_string(text)
+        )
+        spec.compiler.boundmass = max(spec.compiler.boundmass, _MIN_MASS)
+        spec.compiler.boundinertia = max(spec.compiler.boundinertia, _MIN_INERTIA)
+        return spec.compile()
+    except ValueError as exc:
+        raise JaxkinError(f"path_or_xml: MuJoCo could not compile the model: {exc}") from None
+
+
+def read_source(source: str):
+    """(root element, text, absolute path or None) of a file path or XML text.
+
+    **Raises:** `JaxkinError` for a missing file, malformed XML, or a root element other
+    than ``<mujoco>`` or ``<robot>``.
+    """
     if is_xml_text(source):
         text, path = source, None
     else:
@@ -77,30 +105,62 @@ def compile_model(source: str):
         root = ET.fromstring(text.lstrip("\ufeff"))
     except ET.ParseError as exc:
         raise JaxkinError(f"path_or_xml: not well-formed XML ({exc})") from None
-    if root.tag == "robot":
-        text, path = prepare_urdf(root), None
-    elif root.tag != "mujoco":
+    if root.tag not in ("robot", "mujoco"):
         raise JaxkinError(
             f"path_or_xml: expected an MJCF (<mujoco>) or URDF (<robot>) root element, "
             f"got <{root.tag}>"
         )
-    try:
-        try:
-            if path is not None:
-                return mujoco.MjModel.from_xml_path(path)
-            return mujoco.MjModel.from_xml_string(text)
-        except ValueError as exc:
-            # common in URDFs whose only geometry is the meshes dropped above
-            if "mass and inertia" not in str(exc):
-                raise
-        spec = (
-            mujoco.MjSpec.from_file(path) if path is not None else mujoco.MjSpec.from_string(text)
+    return root, text, path
+
+
+def urdf_ranges(source: str) -> dict[str, tuple[float, float]]:
+    """{joint name: (lower, upper)} of a URDF's joints whose ``<limit>`` gives both bounds
+    (MuJoCo loads lower >= upper as unlimited, so `load` checks them here); {} for MJCF,
+    whose compiler refuses such ranges itself."""
+    root = read_source(source)[0]
+    if root.tag != "robot":
+        return {}
+    out = {}
+    for joint in root.iter("joint"):
+        limit = joint.find("limit")
+        if limit is not None and {"lower", "upper"} <= set(limit.attrib):
+            out[joint.get("name")] = (float(limit.get("lower")), float(limit.get("upper")))
+    return out
+
+
+def _coupled(model) -> dict[int, int]:
+    """{follower joint id: leader joint id} of the active joint equalities (a URDF
+    ``<mimic>`` becomes one)."""
+    import mujoco
+
+    return {
+        int(model.eq_obj1id[i]): int(model.eq_obj2id[i])
+        for i in range(model.neq)
+        if model.eq_type[i] == mujoco.mjtEq.mjEQ_JOINT and model.eq_active0[i]
+    }
+
+
+def _check_joint(j: int, jname: str, ranges, coupled, names):
+    """Raise for a path joint that `load` cannot make a free chain joint of."""
+    if j in coupled:
+        leader = names[coupled[j]] or f"<joint {coupled[j]}>"
+        raise JaxkinError(
+            f"ee: the path crosses joint {jname!r}, coupled to {leader!r} (a URDF <mimic> or "
+            "MJCF joint equality); coupled joints are not supported yet (choose an ee or base "
+            "that leaves it out)"
         )
-        spec.compiler.boundmass = max(spec.compiler.boundmass, _MIN_MASS)
-        spec.compiler.boundinertia = max(spec.compiler.boundinertia, _MIN_INERTIA)
-        return spec.compile()
-    except ValueError as exc:
-        raise JaxkinError(f"path_or_xml: MuJoCo could not compile the model: {exc}") from None
+    if jname in ranges:
+        lower, upper = ranges[jname]
+        if lower == upper:
+            raise JaxkinError(
+                f"ee: the path crosses joint {jname!r} with lower == upper == {lower} (a "
+                "locked joint); locked joints are not supported yet (make it a fixed joint)"
+            )
+        if lower > upper:
+            raise JaxkinError(
+                f"ee: joint {jname!r} has lower limit {lower} > upper limit {upper}; "
+                "expected lower < upper"
+            )
 
 
 def _names(model, objtype, count) -> list[str | None]:
@@ -156,7 +216,9 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
 
     **Raises:** `JaxkinError` for an unknown name (the message lists those that exist), a
     name that is not a string, a `base` that is not an ancestor of `ee`, free or ball
-    joints on the path, a path without joints, and the source errors of `compile_model`.
+    joints on the path, a joint on the path coupled to another (a URDF ``<mimic>``, an MJCF
+    joint equality) or locked (URDF ``lower == upper``), a URDF joint on the path with
+    ``lower > upper``, a path without joints, and the source errors of `compile_model`.
     """
     import mujoco
 
@@ -172,6 +234,8 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
     if not is_xml_text(source) and os.path.isfile(source):
         source = os.path.abspath(source)
     model = compile_model(source)
+    ranges, coupled = urdf_ranges(source), _coupled(model)
+    names = _names(model, mujoco.mjtObj.mjOBJ_JOINT, model.njnt)
 
     bodies = _names(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody)
     sites = _names(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite)
@@ -221,6 +285,7 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
                     f"{jname!r} of body {_body_label(bodies, b)!r}; only hinge and slide "
                     f"joints form a serial chain (choose a base below it)"
                 )
+            _check_joint(j, jname, ranges, coupled, names)
             anchor = np.asarray(model.jnt_pos[j], dtype=np.float64)
             a_list.append(acc @ _translate(anchor))
             acc = _translate(-anchor)
