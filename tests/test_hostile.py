@@ -609,6 +609,22 @@ def test_bad_traj_arguments(call, argument):
         call()
 
 
+def test_traj_sizes_that_cannot_fit_are_refused(monkeypatch):
+    """Outputs larger than the machine's memory are refused, naming the argument and the
+    sample count (before: a MemoryError, or an array whose first use aborted)."""
+    with raises("steps", "1000000000000 samples", "GiB"):
+        jk.traj.linear_joint([0.0, 0.0], [1.0, 1.0], 10**12)
+    with raises("rate_hz", "2000000000001 samples", "GiB"):
+        jk.traj.through_waypoints(np.zeros((2, 2)), rate_hz=1e12)
+    with raises("rate_hz", "samples"):
+        jk.traj.through_workspace_points(jk.planar([1, 1]), [[1.0, 1.0]], [0, 0], rate_hz=1e12)
+    # the bound is the output's bytes against the memory: 2 float64 joints take 16 B a step
+    monkeypatch.setattr(jk.traj._lines, "memory_bytes", lambda: 1000)
+    assert jk.traj.linear_joint([0.0, 0.0], [1.0, 1.0], 62).shape == (62, 2)
+    with raises("steps", "63 samples"):
+        jk.traj.linear_joint([0.0, 0.0], [1.0, 1.0], 63)
+
+
 def test_traj_waypoints_without_joints():
     with raises("waypoints"):
         jk.traj.through_waypoints(np.zeros((3, 0)))

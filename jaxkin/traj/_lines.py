@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from functools import partial
 
 import jax
@@ -22,6 +23,26 @@ def check_steps(steps, name: str = "steps") -> int:
     return int(steps)
 
 
+def memory_bytes() -> int:
+    """This machine's physical memory in bytes (2^40 where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 1 << 40
+
+
+def check_fits(name: str, samples: int, bytes_per_sample: int, what: str):
+    """Raise unless `samples` samples of `bytes_per_sample` bytes fit in this machine's
+    memory: a larger output fails to allocate (or aborts the process when first used)."""
+    need = samples * bytes_per_sample
+    have = memory_bytes()
+    if need > have:
+        raise JaxkinError(
+            f"{name}: {what} asks for {samples} samples ({need / 2**30:.3g} GiB of output), "
+            f"more than this machine's memory ({have / 2**30:.3g} GiB)"
+        )
+
+
 def broadcast_batch(name: str, *shapes):
     try:
         return jnp.broadcast_shapes(*shapes)
@@ -37,7 +58,8 @@ def linear_joint(q_start, q_end, steps):
     **Arguments:**
 
     - `q_start`, `q_end`: (..., n) joint values (rad or m), broadcast against each other.
-    - `steps`: the number of samples, an int >= 2.
+    - `steps`: the number of samples, an int >= 2; refused (`JaxkinError`) when the
+      output would not fit in this machine's memory.
 
     **Returns:** (..., steps, n): row k is ``(1 - k / (steps - 1)) q_start +
     k / (steps - 1) q_end``, exactly `q_start` first and `q_end` last.
@@ -53,10 +75,12 @@ def linear_joint(q_start, q_end, steps):
             f"q_end: expected {q_start.shape[-1]} joints like q_start, got shape "
             f"{tuple(q_end.shape)} (q_start has {tuple(q_start.shape)})"
         )
-    broadcast_batch("q_end", q_start.shape[:-1], q_end.shape[:-1])
+    batch = broadcast_batch("q_end", q_start.shape[:-1], q_end.shape[:-1])
     v.check_finite(q_start, "q_start")
     v.check_finite(q_end, "q_end")
     dt = jnp.result_type(q_start, q_end)
+    rows = int(np.prod(batch, dtype=np.int64)) * q_start.shape[-1]
+    check_fits("steps", steps, rows * jnp.dtype(dt).itemsize, f"steps={steps}")
     s = jnp.linspace(0.0, 1.0, steps, dtype=dt)[:, None]
     a, b = q_start[..., None, :].astype(dt), q_end[..., None, :].astype(dt)
     return (1.0 - s) * a + s * b

@@ -21,13 +21,14 @@ from .._errors import JaxkinError
 from .._model.chain import check_chain
 from . import _profiles as pr
 from . import _workspace as ws
-from ._lines import broadcast_batch, raise_unreached
+from ._lines import broadcast_batch, check_fits, raise_unreached
 from ._trajectory import Trajectory
 
 
-def _layout(segment_duration, rate_hz, segments: int):
+def _layout(segment_duration, rate_hz, segments: int, bytes_per_sample: int):
     """Host-side sample layout: (per-segment intervals M, segment index (T,), local time
-    (T,) in seconds, sample time (T,))."""
+    (T,) in seconds, sample time (T,)). Refused when T samples of `bytes_per_sample`
+    (the outputs' bytes per sample, plus the layout's own 24) would not fit in memory."""
     duration = pr.check_positive(segment_duration, "segment_duration", "seconds per segment")
     rate = pr.check_positive(rate_hz, "rate_hz", "samples per second")
     m = round(duration * rate)
@@ -36,6 +37,12 @@ def _layout(segment_duration, rate_hz, segments: int):
             f"segment_duration: {duration} s at rate_hz={rate} is less than one sample "
             "interval; expected segment_duration * rate_hz >= 0.5"
         )
+    check_fits(
+        "rate_hz",
+        segments * m + 1,
+        bytes_per_sample + 24,
+        f"segment_duration={duration} s at rate_hz={rate} over {segments} segment(s)",
+    )
     i = np.arange(segments * m + 1)
     k = np.minimum(i // m, segments - 1)
     return m, k, (i - k * m) / rate, i / rate
@@ -87,7 +94,8 @@ def through_waypoints(
 
     - `waypoints`: (..., W, n) joint configurations (rad or m).
     - `segment_duration`: seconds per segment (a positive number, static).
-    - `rate_hz`: samples per second (a positive number, static).
+    - `rate_hz`: samples per second (a positive number, static). A layout whose output
+      would not fit in this machine's memory is refused (`JaxkinError` naming `rate_hz`).
     - `start`: (..., n) the arm's current configuration, or None.
     - `profile`: ``"linear"``, ``"trapezoid"``, ``"cubic"``, ``"quintic"``,
       ``"min_jerk"`` or ``"step"``.
@@ -120,7 +128,9 @@ def through_waypoints(
             f"waypoints: expected at least {2 - (start is not None)} waypoint(s)"
             f"{'' if start is not None else ' without a start'}, got shape {tuple(w.shape)}"
         )
-    m, seg, local, t = _layout(segment_duration, rate_hz, segments)
+    itemsize = jnp.dtype(jnp.result_type(w, *([] if start is None else [start]))).itemsize
+    size = int(np.prod(batch, dtype=np.int64))
+    m, seg, local, t = _layout(segment_duration, rate_hz, segments, size * (3 * n + 1) * itemsize)
     rate = float(rate_hz)
     if start is not None:
         dt = jnp.result_type(w, start)
@@ -223,7 +233,9 @@ def through_workspace_points(
     dt = jnp.result_type(q_start, pts, chain.limits)
     flat_q = jnp.broadcast_to(q_start, batch + (chain.dof,)).reshape(size, chain.dof).astype(dt)
     flat_p = jnp.broadcast_to(pts, batch + one).reshape((size,) + one).astype(dt)
-    m, seg, local, t = _layout(segment_duration, rate_hz, one[0])
+    m, seg, local, t = _layout(
+        segment_duration, rate_hz, one[0], size * (3 * chain.dof + 1) * jnp.dtype(dt).itemsize
+    )
     tt, q, qd, qdd, res, targets = _workspace_motion(
         chain, flat_q, flat_p, key, seg, local, t, profile, blend, kind=kind, m=m,
         rate=float(rate_hz), opts=opts,
