@@ -19,9 +19,14 @@ _jacobian = jax.jit(jacobian)
 
 REPLAY_FIELDS = ("t", "q_cmd", "q", "qd", "tau", "ee", "ee_cmd", "tau_limit")
 
+#: the largest |value| a plot takes: float64 still resolves 0.1 there, while larger
+#: angles overflow float32 fk and matplotlib's axis arithmetic
+PLOT_BOUND = 1e15
+
 
 def array(x, name: str, *, finite: bool = True) -> np.ndarray:
-    """`x` as a float64 NumPy array; non-numeric or (if `finite`) NaN/inf data raise."""
+    """`x` as a float64 NumPy array; non-numeric or (if `finite`) NaN/inf data, or values
+    beyond +-`PLOT_BOUND`, raise."""
     try:
         arr = np.asarray(x)
     except (TypeError, ValueError) as exc:
@@ -33,6 +38,13 @@ def array(x, name: str, *, finite: bool = True) -> np.ndarray:
     arr = arr.astype(np.float64)
     if finite:
         check_finite(arr, name)
+        big = np.abs(arr) > PLOT_BOUND
+        if big.any():
+            first = tuple(int(i) for i in np.argwhere(big)[0])
+            raise JaxkinError(
+                f"{name}: expected values within +-{PLOT_BOUND:g} to plot, got {arr[first]:g} "
+                f"at index {first} ({int(big.sum())} of {arr.size} beyond)"
+            )
     return arr
 
 
