@@ -26,9 +26,10 @@ def sincos(x):
     On a CPU, when every |x| is below `POLY_RANGE`, a polynomial (`_sincos_poly`); else,
     and on other backends, ``jnp.sin`` and ``jnp.cos``, which reduce their argument
     exactly. The choice is one `lax.cond` for the whole array (also under `vmap`, whose
-    batch it sees whole), so a huge, infinite or NaN angle anywhere costs the libm path
-    for that call but never a wrong answer: against NumPy in float64 the result is within
-    1 eps (float eps) for any finite x, NaN for NaN or +-inf.
+    batch it sees whole), so a huge finite angle anywhere costs the libm path for that
+    call (its other elements may then move by an ulp) but never a wrong answer: against
+    NumPy in float64 the result is within 1 eps (float eps) for any finite x, NaN for NaN
+    or +-inf.
     The derivative is defined as (cos x, -sin x) of the same values.
     """
     return _sincos_values(x)
@@ -46,7 +47,9 @@ def _libm(x):
 
 
 def _on_cpu(x):
-    in_range = jnp.all(jnp.abs(x) < POLY_RANGE)  # False for NaN and inf
+    # NaN and inf give NaN on either path; they keep the polynomial, so that the other
+    # elements of their batch stay bit for bit what they are without them
+    in_range = jnp.all((jnp.abs(x) < POLY_RANGE) | ~jnp.isfinite(x))
     return jax.lax.cond(in_range, _sincos_poly, _libm, x)
 
 
