@@ -11,9 +11,12 @@ def lane_count(size: int) -> int:
     return min(size, max(256, -(-size // 8)))
 
 
-def plan(settings, size: int, n_seeds: int) -> tuple[int, int]:
+def plan(settings, size: int, n_seeds: int, batch: int | None = None) -> tuple[int, int]:
     """(groups, lanes): how many seeds of a target run side by side, and the slots, for
-    `settings` (`jaxkin._ik.config.Settings`, resolved) and a batch of `size` targets.
+    `settings` (`jaxkin._ik.config.Settings`, resolved) and a chunk of `size` targets
+    out of a whole `batch` (default `size`). The groups depend on the whole batch only,
+    so that a chunked solve gives the answers of one call (the slots change the speed,
+    never the answers).
 
     On a CPU the seeds run one after another (a target stops at its first success, so
     restarts cost only the targets that need them). An accelerator runs a few thousand
@@ -25,6 +28,6 @@ def plan(settings, size: int, n_seeds: int) -> tuple[int, int]:
     if settings.plan == "cpu":
         return 1, lane_count(size)
     wide = settings.wide
-    groups = max(1, min(n_seeds, wide // max(size, 1)))
+    groups = max(1, min(n_seeds, wide // max(size if batch is None else batch, 1)))
     items = size * groups
     return groups, min(items, max(wide, -(-items // 8)))

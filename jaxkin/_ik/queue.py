@@ -12,6 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .._math.linalg import sum_short
 from . import lm
 from .residual import residual, split_errors
 
@@ -34,7 +35,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
     def evaluate(q, target):
         e, jac = residual(chain, opts.kind, target, q)
         e, jac = e.astype(dt), jac.astype(dt)
-        return e, jac, jnp.sum(e * e, -1)
+        return e, jac, sum_short(e * e)
 
     def converged(e):
         pos, rot = split_errors(chain, opts.kind, e)
@@ -44,7 +45,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         if opts.method == "lm":
             return jnp.full(jac.shape[:1], lm.LAM_START, dt)
         # the gradient step; 1 / (2 |J|_F^2) <= 1 / (2 sigma_max^2) is safe at the start
-        return 0.5 / (jnp.sum(jac * jac, (-2, -1)) + eps)
+        return 0.5 / (sum_short(sum_short(jac * jac)) + eps)
 
     def propose(s):
         e, jac, q = s["e"], s["jac"], s["q"]
@@ -123,8 +124,8 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
             # lower the cost: plain gradient steps that adapt to ill-conditioning
             ds = q_try - s["q"]
             dg = 2.0 * (_jt_e(jac_try, e_try) - _jt_e(s["jac"], s["e"]))
-            sy = -jnp.sum(ds * dg, -1)
-            bb = jnp.sum(ds * ds, -1) / jnp.where(sy > 0, sy, 1.0)
+            sy = -sum_short(ds * dg)
+            bb = sum_short(ds * ds) / jnp.where(sy > 0, sy, 1.0)
             lam = jnp.where(
                 accept, jnp.minimum(jnp.where(sy > 0, bb, 2 * s["lam"]), 1e6), s["lam"] * 0.5
             )
@@ -168,9 +169,10 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
 
 # Batched products of tiny matrices as broadcast products and short sums: XLA's CPU
 # backend runs batched `dot`s of 6x7 matrices several times slower than these fused loops.
+# The sums are `sum_short`s, so that a target's answer does not depend on the slot count.
 def _jt_e(jac, e):
     """J^T e for (B, m, n), (B, m) -> (B, n)."""
-    return jnp.sum(jac * e[:, :, None], 1)
+    return sum_short(jac * e[:, :, None], 1)
 
 
 def where(mask, new, old):

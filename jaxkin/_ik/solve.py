@@ -16,6 +16,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from .._math.linalg import sum_short
 from . import fused
 from .config import Settings
 from .grad import implicit_solution
@@ -38,8 +39,9 @@ class Options:
     settings: Settings = Settings(plan="cpu", kernel="xla")
 
 
-def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step):
-    """Solve a flat batch: target (B, ...), q0 (B, n), keys (B,).
+def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, batch):
+    """Solve a flat batch: target (B, ...), q0 (B, n), keys (B,), a chunk of the `batch`
+    targets of one call (static; the plan's seeds side by side depend on it).
 
     Returns (q (B, n), e (B, m) the residuals at q, iterations (B,)).
     """
@@ -58,7 +60,7 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
             opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=interpret
         )
         return pick(chain, opts, q, e, its, tol_pos, tol_rot)
-    groups, lanes = plan(opts.settings, size, n_seeds)
+    groups, lanes = plan(opts.settings, size, n_seeds, batch)
     if groups > 1:
         # seeds side by side: target b becomes `groups` items, item j trying the seeds
         # j, j + groups, ... in turn (the last seed repeated to fill the rows)
@@ -80,7 +82,7 @@ def pick(chain, opts, q, e, its, tol_pos, tol_rot):
     size = q.shape[0]
     pos, rot = split_errors(chain, opts.kind, e)
     ok = (pos <= tol_pos) & (rot <= tol_rot)
-    cost = jnp.where(ok, -1.0, jnp.sum(e * e, -1))
+    cost = jnp.where(ok, -1.0, sum_short(e * e))
     best = jnp.argmin(jnp.where(jnp.isnan(cost), jnp.inf, cost), 1)
     pick = lambda x: jnp.take_along_axis(x, best.reshape((size, 1) + (1,) * (x.ndim - 2)), 1)[:, 0]  # noqa: E731
     return pick(q), pick(e), jnp.sum(its, 1)
@@ -107,10 +109,11 @@ def solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step
 
 
 def _solve_chunks(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size):
-    solve_one = partial(
-        solve, opts, chain, tol_pos=tol_pos, tol_rot=tol_rot, max_iters=max_iters, step=step
-    )
     size = q0.shape[0]
+    solve_one = partial(
+        solve, opts, chain, tol_pos=tol_pos, tol_rot=tol_rot, max_iters=max_iters, step=step,
+        batch=size,
+    )  # fmt: skip
     # One work queue per device (when the batch divides): the queue takes its next target
     # by index, so one queue over a batch laid across devices (jk.shard_batch) would make
     # XLA gather the batch to every device. vmapped blocks are partitioned by XLA along
