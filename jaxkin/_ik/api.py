@@ -18,6 +18,10 @@ from .seeds import default_q0
 from .solve import Options, solve_batch
 
 METHODS = ("lm", "gd")
+#: the most iterations one target may be given, (max_iters + 1) * (restarts + 1): the
+#: solver counts them in int32, and the accelerator plan's side-by-side seeds (filled up
+#: to a whole number per item) may run up to twice as many in all
+MAX_BUDGET = 2**30
 
 
 def _default_tol(method: str, dtype) -> float:
@@ -64,14 +68,47 @@ def _parse_key(key):
     if key is None:
         return jax.random.key(0)
     dtype = getattr(key, "dtype", None)
-    if dtype is not None and jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key) and key.shape == ():
+    shape = tuple(getattr(key, "shape", ()))
+    typed = dtype is not None and jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key)
+    if typed and shape == ():
         return key
-    if dtype is not None and np.dtype(dtype) == np.uint32 and tuple(key.shape) == (2,):
+    legacy = _is_uint32(dtype) and shape[-1:] == (2,)  # jax.random.PRNGKey's raw data
+    if typed or (legacy and len(shape) > 1):
+        batch = shape if typed else shape[:-1]
+        raise JaxkinError(
+            f"key: expected one jax.random key, got a batch of keys of shape {batch} (the "
+            "seeds of target i come from jax.random.fold_in(key, i))"
+        )
+    if legacy:
         # a legacy jax.random.PRNGKey: as a typed key, so both kinds share one compile
         return jax.random.wrap_key_data(key)
     raise JaxkinError(
-        f"key: expected a jax.random key (jax.random.key(seed)), got {v.describe(key)}"
+        f"key: expected one jax.random key (jax.random.key(seed)), got {v.describe(key)}"
     )
+
+
+def _is_uint32(dtype) -> bool:
+    try:
+        return dtype is not None and np.dtype(dtype) == np.uint32
+    except TypeError:
+        return False
+
+
+def _parse_max_iters(max_iters, method, restarts):
+    """max_iters (default by `method`), within the budget `MAX_BUDGET` with `restarts`."""
+    most = MAX_BUDGET // (restarts + 1) - 1
+    if most < 1:
+        raise JaxkinError(f"restarts: expected at most {MAX_BUDGET // 2 - 1}, got {restarts}")
+    if max_iters is None:
+        max_iters = 100 if method == "lm" else 2000
+    else:
+        max_iters = _positive_int(max_iters, "max_iters")
+    if max_iters > most:
+        raise JaxkinError(
+            f"max_iters: expected at most {most} with restarts={restarts} (a target's "
+            f"(max_iters + 1) * (restarts + 1) iterations must not exceed 2**30), got {max_iters}"
+        )
+    return max_iters
 
 
 def _positive_int(x, name, minimum=1):
@@ -177,9 +214,7 @@ def ik(
     v.check_finite(q0, "q0")
     batch = _broadcast(batch, q0.shape[:-1])
     restarts = _positive_int(restarts, "restarts", minimum=0)
-    if max_iters is None:
-        max_iters = 100 if method == "lm" else 2000
-    max_iters = _positive_int(max_iters, "max_iters")
+    max_iters = _parse_max_iters(max_iters, method, restarts)
     if chunk_size is not None:
         chunk_size = _positive_int(chunk_size, "chunk_size")
     dt = jnp.result_type(target, q0, chain.limits)
