@@ -366,10 +366,13 @@ def test_ik_non_finite_q0_is_refused(planar_good):
         (dict(tol=-1.0), "tol"),
         (dict(max_iters=0), "max_iters"),
         (dict(max_iters=2.5), "max_iters"),
+        (dict(max_iters=2**31), "max_iters"),  # more than int32 counters hold
+        (dict(max_iters=2**30, restarts=4), "max_iters"),
         (dict(restarts=-1), "restarts"),
         (dict(restarts=True), "restarts"),
         (dict(chunk_size=0), "chunk_size"),
         (dict(key=np.array([1, 2])), "key"),
+        (dict(key=jax.random.split(jax.random.key(0), 2)), "key"),  # one key, not a batch
         (dict(method="newton"), "method"),
         (dict(step=0.1), "step"),
     ],

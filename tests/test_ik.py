@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 import jaxkin as jk
+from jaxkin._ik.config import settings
 
 PI = np.pi
 SQRT2 = np.sqrt(2.0)
@@ -261,6 +262,43 @@ def test_bad_input_names_the_argument(kwargs, name):
 def test_bad_input_non_numeric(kwargs, name):
     with pytest.raises(jk.JaxkinError, match=name):
         jk.ik(ARM2, [1.0, 0.5], **kwargs)
+
+
+# the most iterations a target may take, (max_iters + 1) * (restarts + 1), is 2**30: the
+# solver's counters are int32 (2**30 with restarts used to stop after 4 iterations,
+# 2**31 - 1 after 0; 2**31 was a raw OverflowError)
+@pytest.mark.parametrize(
+    "max_iters, restarts, most",
+    [(2**30, 4, 2**30 // 5 - 1), (2**31 - 1, 0, 2**30 - 1), (2**31, 0, 2**30 - 1)],
+)
+def test_max_iters_beyond_int32_is_refused(max_iters, restarts, most):
+    with pytest.raises(jk.JaxkinError, match=rf"^max_iters: expected at most {most} "):
+        jk.ik(ARM2, [1.0, 0.5], max_iters=max_iters, restarts=restarts)
+
+
+def test_restarts_beyond_int32_is_refused():
+    with pytest.raises(jk.JaxkinError, match="^restarts: expected at most"):
+        jk.ik(ARM2, [1.0, 0.5], restarts=2**29)
+
+
+def test_largest_max_iters_runs():
+    # at the largest budget the solve is that of a small max_iters (both stop at
+    # convergence long before): the budget did not wrap around
+    target, q0 = np_fk([1, 1], [0.4, 1.2])[:2], [0.0, 0.3]
+    one = jk.ik(ARM2_PI, target, q0, restarts=4, max_iters=2**30 // 5 - 1)
+    ref = jk.ik(ARM2_PI, target, q0, restarts=4, max_iters=100)
+    assert bool(one.success) and 2 <= int(one.iterations) <= 100
+    assert_same_result(one, ref, atol=0)
+
+
+@pytest.mark.parametrize(
+    "key",
+    [jax.random.split(jax.random.key(0), 2), jax.random.split(jax.random.PRNGKey(0), 2)],
+    ids=["typed", "legacy"],
+)
+def test_batch_of_keys_is_refused(key):
+    with pytest.raises(jk.JaxkinError, match=r"^key: expected one jax.random key.*\(2,\)"):
+        jk.ik(ARM2, [1.0, 0.5], key=key)
 
 
 def test_bad_chain():
@@ -648,9 +686,24 @@ def test_restarts_succeed_on_unlimited_joints(many):
 
 def test_chunks_equal_one_call(many):
     target, q0, _, res = many
-    # 300 = 2 * 128 + 44: the last chunk is padded
+    # 300 = 2 * 128 + 44: the last chunk is padded; bit for bit (a pose target of a
+    # spatial chain: test_ik_spatial.py)
     chunked = jk.ik(ARM2_PI, target, q0, restarts=4, chunk_size=128)
-    assert_same_result(chunked, res, iterations=False)
+    assert_same_result(chunked, res, atol=0)
+
+
+def test_chunks_equal_one_call_side_by_side():
+    # the accelerator plan runs a small batch's seeds side by side, as many as fit its
+    # slots: the whole batch's count, never the chunk's (which would let other seeds win)
+    rng = np.random.default_rng(3)
+    target = np_fk([1, 1], rng.uniform(-PI, PI, (23, 2)))[:, :2]
+    q0 = np.array([0.0, PI])  # folded: many targets need a restart
+    kw = dict(restarts=4, max_iters=8)
+    with settings(plan="accelerator", wide=64):  # 2 seeds at a time
+        one = jk.ik(ARM2_PI, target, q0, **kw)
+        chunked = jk.ik(ARM2_PI, target, q0, chunk_size=8, **kw)
+    assert_same_result(chunked, one, atol=0)
+    assert 0 < np.sum(np.asarray(one.success)) < 23  # a test of which seed wins
 
 
 @pytest.mark.parametrize("max_iters", [None, 1])
