@@ -15,7 +15,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._math.linalg import spd_solve, sum_short
+from .._math.linalg import spd_solve
 from . import lm
 from .residual import residual, split_errors
 
@@ -36,7 +36,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
     def evaluate(q, target):
         e, jac = residual(chain, opts.kind, target, q)
         e, jac = e.astype(dt), jac.astype(dt)
-        return e, jac, sum_short(e * e)
+        return e, jac, jnp.sum(e * e, -1)
 
     def converged(e):
         pos, rot = split_errors(chain, opts.kind, e)
@@ -46,13 +46,13 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         if opts.method == "lm":
             return jnp.full(jac.shape[:1], lm.LAM_START, dt)
         # the gradient step; 1 / (2 |J|_F^2) <= 1 / (2 sigma_max^2) is safe at the start
-        return 0.5 / (sum_short(sum_short(jac * jac)) + eps)
+        return 0.5 / (jnp.sum(jac * jac, (-2, -1)) + eps)
 
     def lm_step(jac, e, lam):
         # `lm.step` in array form: dq = J^T (J J^T + lam s I)^-1 e (see `jaxkin._ik.lm`)
-        jjt = sum_short(jac[:, :, None, :] * jac[:, None, :, :])
+        jjt = jnp.sum(jac[:, :, None, :] * jac[:, None, :, :], -1)
         m = jjt.shape[-1]
-        scale = sum_short(jnp.diagonal(jjt, axis1=-2, axis2=-1)) / m + eps
+        scale = jnp.trace(jjt, axis1=-2, axis2=-1) / m + eps
         a = jjt + (lam * scale)[:, None, None] * jnp.eye(m, dtype=dt)
         return _jt_e(jac, spd_solve(a, e))
 
@@ -133,8 +133,8 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
             # lower the cost: plain gradient steps that adapt to ill-conditioning
             ds = q_try - s["q"]
             dg = 2.0 * (_jt_e(jac_try, e_try) - _jt_e(s["jac"], s["e"]))
-            sy = -sum_short(ds * dg)
-            bb = sum_short(ds * ds) / jnp.where(sy > 0, sy, 1.0)
+            sy = -jnp.sum(ds * dg, -1)
+            bb = jnp.sum(ds * ds, -1) / jnp.where(sy > 0, sy, 1.0)
             lam = jnp.where(
                 accept, jnp.minimum(jnp.where(sy > 0, bb, 2 * s["lam"]), 1e6), s["lam"] * 0.5
             )
@@ -178,10 +178,9 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
 
 # Batched products of tiny matrices as broadcast products and short sums: XLA's CPU
 # backend runs batched `dot`s of 6x7 matrices several times slower than these fused loops.
-# The sums are `sum_short`s, so that a target's answer does not depend on the slot count.
 def _jt_e(jac, e):
     """J^T e for (B, m, n), (B, m) -> (B, n)."""
-    return sum_short(jac * e[:, :, None], 1)
+    return jnp.sum(jac * e[:, :, None], 1)
 
 
 def where(mask, new, old):

@@ -11,22 +11,6 @@ import jax.numpy as jnp
 from jax import lax
 
 
-def sum_short(x, axis=-1):
-    """The sum over a short `axis` of x (..., k, ...) as k - 1 additions in order.
-
-    XLA's CPU reductions round differently at different batch sizes (their loops change
-    with the element count), so a reduction's last bit depends on the batch's size; a
-    chain of elementwise additions rounds the same at every size. The IK solver sums
-    with this so that a target's answer does not depend on the batch it is solved in
-    (`jk.ik` with and without `chunk_size`).
-    """
-    parts = jnp.moveaxis(x, axis, 0)
-    total = parts[0]
-    for part in parts[1:]:
-        total = total + part
-    return total
-
-
 def spd_solve(a, b):
     """Solve ``a x = b`` for symmetric positive definite ``a`` (..., m, m), ``b`` (..., m).
 

@@ -24,7 +24,6 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
-from .._math.linalg import sum_short
 from .._math.so3 import exp as so3_exp
 from .._math.so3 import log as so3_log
 from .._math.so3 import vee
@@ -136,9 +135,8 @@ class SpatialChain(Chain):
         )
         if kind == "position":
             return pos_err
-        # R_target R^T as a broadcast product (batched tiny `dot`s are slow on CPU), summed
-        # in order (rounds alike at every batch size: `sum_short`)
-        rel = sum_short(target[..., :3, None, :3] * pose[..., None, :3, :3])
+        # R_target R^T as a broadcast product (batched tiny `dot`s are slow on CPU)
+        rel = jnp.sum(target[..., :3, None, :3] * pose[..., None, :3, :3], -1)
         return jnp.concatenate([pos_err, so3_log(rel)], -1)
 
     def interpolate(self, kind, a, b, s):
