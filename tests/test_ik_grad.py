@@ -290,8 +290,15 @@ def test_vmap_of_grad_equals_loop(cases_2r, loop_2r):
     stacked = [jnp.stack(x) for x in zip(*cases_2r, strict=True)]
     batched = jax.jit(jax.vmap(jax.jacrev(solve_2r, (0, 1, 2))))(*stacked)
     for i, want in enumerate(loop_2r):
+        # case 3 is out of reach: its least-squares derivative is damped by only
+        # sqrt(eps) |A|^2 (jk.ik's docstring), so it magnifies a one-ulp difference in the
+        # stalled q* (XLA may round a batched program's last bit otherwise) by ~1/sqrt(eps)
+        tol = 1e-12 if i != 3 else 1e-12 / np.sqrt(np.finfo(np.float64).eps)
         for got, ref in zip(batched, want, strict=True):
-            np.testing.assert_allclose(got[i], ref, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(got[i], ref, rtol=tol, atol=tol)
+    q_batched = jax.jit(jax.vmap(solve_2r))(*stacked)
+    for i, case in enumerate(cases_2r[:4]):  # the solutions themselves agree to one ulp
+        np.testing.assert_allclose(q_batched[i], solve_2r(*case), rtol=4e-16, atol=4e-16)
 
 
 def test_grad_under_jit_equals_eager(cases_2r, loop_2r):

@@ -189,10 +189,11 @@ def test_batch_shape_and_loop(robots):
         assert int(one.iterations) == int(flat.iterations[i])
 
 
-def test_chunks_solve_the_same_problem(robots):
-    # 200 pose targets, chunks of 48 (the last padded): the same seeds per target, each
-    # answer checked by MuJoCo's fk; the last bits (XLA's CPU reductions round otherwise
-    # at other slot counts) and, with restarts, which seed wins may differ (`jk.ik`)
+def test_chunks_equal_one_call_bitwise(robots):
+    # 200 pose targets, chunks of 48 (the last padded): the chunks run fewer solver slots
+    # than one call, and XLA's CPU reductions round differently at other sizes, which
+    # restarts amplified into other answers (up to 2 pi in a joint) before the solver's
+    # sums became ordered additions
     chain, fk, _, _, _ = robots["arm5"]
     rng = np.random.default_rng(21)
     lo, hi = in_limit_box(chain)
@@ -200,15 +201,16 @@ def test_chunks_solve_the_same_problem(robots):
     q0 = rng.uniform(lo, hi, (200, chain.dof))
     one = jk.ik(chain, poses, q0, restarts=RESTARTS)
     chunked = jk.ik(chain, poses, q0, restarts=RESTARTS, chunk_size=48)
-    for res in (one, chunked):
-        got = fk(np.asarray(res.q))
-        err = np.maximum(
-            np.linalg.norm(got[:, :3, 3] - poses[:, :3, 3], axis=-1),
-            rotation_angle(poses[:, :3, :3], got[:, :3, :3]),
-        )
-        ok = np.asarray(res.success)
-        assert np.mean(ok) >= 0.9 and np.all(err[ok] <= TOL * (1 + 1e-6))
-    assert abs(np.mean(one.success) - np.mean(chunked.success)) <= 0.02
+    for name in ("q", "success", "pos_error", "rot_error", "iterations"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(one, name), err_msg=name)
+    # and the answers are answers (MuJoCo's fk of q reaches the target where claimed)
+    got = fk(np.asarray(one.q))
+    err = np.maximum(
+        np.linalg.norm(got[:, :3, 3] - poses[:, :3, 3], axis=-1),
+        rotation_angle(poses[:, :3, :3], got[:, :3, :3]),
+    )
+    ok = np.asarray(one.success)
+    assert np.mean(ok) >= 0.9 and np.all(err[ok] <= TOL * (1 + 1e-6))
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])

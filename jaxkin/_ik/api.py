@@ -156,11 +156,9 @@ def ik(
       lower the cost). With a fixed `step`, every step is taken, as in the course.
     - `limits`: keep joints within `chain.limits` (steps are projected onto them) and
       count a solution outside them as a failure.
-    - `chunk_size`: solve C targets at a time (bounded memory). Each target gets the same
-      seeds (drawn by its index in the whole batch) and meets the same tolerances; on a
-      CPU its answer may differ from one call's in the last bits (XLA's reductions round
-      otherwise at another number of solver slots), and with restarts another seed may
-      then win (tests/test_ik_spatial.py: success within 2 % of one call's).
+    - `chunk_size`: solve C targets at a time (bounded memory), with the same answers,
+      bit for bit, as one call: a target's seeds are drawn by its index in the whole
+      batch, and the solver sums in order, so its rounding does not depend on the chunk.
 
     **On a GPU:** LM on a spatial chain runs as one fused kernel (`jaxkin._ik.fused`):
     every seed of every target is solved side by side and the first converged seed (in

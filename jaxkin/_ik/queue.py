@@ -15,7 +15,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._math.linalg import spd_solve
+from .._math.linalg import dot_short, spd_solve
 from . import lm
 from .residual import residual, split_errors
 
@@ -36,7 +36,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
     def evaluate(q, target):
         e, jac = residual(chain, opts.kind, target, q)
         e, jac = e.astype(dt), jac.astype(dt)
-        return e, jac, jnp.sum(e * e, -1)
+        return e, jac, dot_short(e, e)
 
     def converged(e):
         pos, rot = split_errors(chain, opts.kind, e)
@@ -46,13 +46,20 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         if opts.method == "lm":
             return jnp.full(jac.shape[:1], lm.LAM_START, dt)
         # the gradient step; 1 / (2 |J|_F^2) <= 1 / (2 sigma_max^2) is safe at the start
-        return 0.5 / (jnp.sum(jac * jac, (-2, -1)) + eps)
+        flat = jac.reshape(jac.shape[0], -1)
+        return 0.5 / (dot_short(flat, flat) + eps)
 
     def lm_step(jac, e, lam):
-        # `lm.step` in array form: dq = J^T (J J^T + lam s I)^-1 e (see `jaxkin._ik.lm`)
-        jjt = jnp.sum(jac[:, :, None, :] * jac[:, None, :, :], -1)
+        # `lm.step` in array form: dq = J^T (J J^T + lam s I)^-1 e (see `jaxkin._ik.lm`).
+        # Every sum is a chain of additions in order (as `dot_short`), which rounds alike at
+        # every batch size, so a target's answer does not depend on its chunk.
+        cols = jnp.moveaxis(jac, -1, 0)  # (n, B, m): one (B, m) column per joint
+        jjt = cols[0][:, :, None] * cols[0][:, None, :]
+        for col in cols[1:]:
+            jjt = jjt + col[:, :, None] * col[:, None, :]  # J J^T (B, m, m)
         m = jjt.shape[-1]
-        scale = jnp.trace(jjt, axis1=-2, axis2=-1) / m + eps
+        diag = jnp.diagonal(jjt, axis1=-2, axis2=-1)
+        scale = dot_short(diag, jnp.ones_like(diag)) / m + eps
         a = jjt + (lam * scale)[:, None, None] * jnp.eye(m, dtype=dt)
         return _jt_e(jac, spd_solve(a, e))
 
@@ -133,8 +140,8 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
             # lower the cost: plain gradient steps that adapt to ill-conditioning
             ds = q_try - s["q"]
             dg = 2.0 * (_jt_e(jac_try, e_try) - _jt_e(s["jac"], s["e"]))
-            sy = -jnp.sum(ds * dg, -1)
-            bb = jnp.sum(ds * ds, -1) / jnp.where(sy > 0, sy, 1.0)
+            sy = -dot_short(ds, dg)
+            bb = dot_short(ds, ds) / jnp.where(sy > 0, sy, 1.0)
             lam = jnp.where(
                 accept, jnp.minimum(jnp.where(sy > 0, bb, 2 * s["lam"]), 1e6), s["lam"] * 0.5
             )
@@ -180,7 +187,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
 # backend runs batched `dot`s of 6x7 matrices several times slower than these fused loops.
 def _jt_e(jac, e):
     """J^T e for (B, m, n), (B, m) -> (B, n)."""
-    return jnp.sum(jac * e[:, :, None], 1)
+    return dot_short(jac, e[:, :, None], 1)
 
 
 def where(mask, new, old):

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .._math.linalg import dot_short
+
 
 def residual(chain, kind: str, target, q):
     """The error e = target - f(q) and its Jacobian J, with e(q + dq) ~ e(q) - J dq.
@@ -33,11 +35,11 @@ def split_errors(chain, kind, e, safe=False):
 
 
 def _norm(x):
-    return jnp.sqrt(jnp.sum(x * x, -1))
+    return jnp.sqrt(dot_short(x, x))
 
 
 def _safe_norm(x):
-    h = jnp.sum(x * x, -1)
+    h = dot_short(x, x)
     zero = h == 0  # NaN stays NaN (a non-finite target must not pass as solved)
     return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, h)))
 

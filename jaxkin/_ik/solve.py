@@ -16,6 +16,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from .._math.linalg import dot_short
 from . import fused
 from .config import Settings
 from .grad import implicit_solution
@@ -81,7 +82,7 @@ def pick(chain, opts, q, e, its, tol_pos, tol_rot):
     size = q.shape[0]
     pos, rot = split_errors(chain, opts.kind, e)
     ok = (pos <= tol_pos) & (rot <= tol_rot)
-    cost = jnp.where(ok, -1.0, jnp.sum(e * e, -1))
+    cost = jnp.where(ok, -1.0, dot_short(e, e))
     best = jnp.argmin(jnp.where(jnp.isnan(cost), jnp.inf, cost), 1)
     pick = lambda x: jnp.take_along_axis(x, best.reshape((size, 1) + (1,) * (x.ndim - 2)), 1)[:, 0]  # noqa: E731
     return pick(q), pick(e), jnp.sum(its, 1)

@@ -11,6 +11,23 @@ import jax.numpy as jnp
 from jax import lax
 
 
+def dot_short(a, b, axis=-1):
+    """``jnp.sum(a * b, axis)`` over a short `axis` (of one length k in both; the other
+    axes broadcast) as k products added in order.
+
+    XLA's CPU reductions round differently at different batch sizes (their loops change
+    with the element count), so a reduction's last bit depends on the batch's size; a
+    chain of elementwise products and additions rounds the same at every size. The IK
+    solver sums with this so that a target's answer does not depend on the batch it is
+    solved in (`jk.ik` with and without `chunk_size`).
+    """
+    k = a.shape[axis]
+    total = lax.index_in_dim(a, 0, axis, False) * lax.index_in_dim(b, 0, axis, False)
+    for i in range(1, k):
+        total = total + lax.index_in_dim(a, i, axis, False) * lax.index_in_dim(b, i, axis, False)
+    return total
+
+
 def spd_solve(a, b):
     """Solve ``a x = b`` for symmetric positive definite ``a`` (..., m, m), ``b`` (..., m).
 

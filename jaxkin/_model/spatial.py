@@ -24,6 +24,7 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
+from .._math.linalg import dot_short
 from .._math.so3 import exp as so3_exp
 from .._math.so3 import log as so3_log
 from .._math.so3 import vee
@@ -136,7 +137,7 @@ class SpatialChain(Chain):
         if kind == "position":
             return pos_err
         # R_target R^T as a broadcast product (batched tiny `dot`s are slow on CPU)
-        rel = jnp.sum(target[..., :3, None, :3] * pose[..., None, :3, :3], -1)
+        rel = dot_short(target[..., :3, None, :3], pose[..., None, :3, :3])
         return jnp.concatenate([pos_err, so3_log(rel)], -1)
 
     def interpolate(self, kind, a, b, s):
