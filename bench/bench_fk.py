@@ -84,7 +84,7 @@ def fk_error(arm, q) -> float:
     NumPy (closed form for planar arms, the URDF chain of bench/peers for the Panda)."""
     got = np.asarray(jax.jit(jk.fk)(arm, q), np.float64)
     q64 = np.asarray(q, np.float64)
-    if arm.planar:
+    if isinstance(arm, jk.PlanarChain):
         ref = numpy_planar_frames(q64, *(np.asarray(x, np.float64) for x in (
             arm.link_lengths, arm.offsets, arm.base)))  # fmt: skip
         return float(np.abs(got[..., :2] - ref[..., :2]).max())

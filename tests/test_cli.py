@@ -12,6 +12,7 @@ import sys
 
 import numpy as np
 import pytest
+from oracles import np_planar_fk
 
 from jaxkin._cli import main as _cli
 
@@ -233,8 +234,8 @@ def test_inverse_kinematics_reaches_the_goal(tables):
 
 
 def _tip(q):
-    theta = np.cumsum(q, -1)
-    return np.stack([np.cos(theta).sum(-1), np.sin(theta).sum(-1)], -1)
+    q = np.asarray(q)
+    return np_planar_fk(np.ones(q.shape[-1]), q)[..., :2]
 
 
 def test_workspace_line_is_straight(tables):

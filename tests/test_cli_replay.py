@@ -5,6 +5,7 @@ import os
 
 import numpy as np
 import pytest
+from oracles import np_planar_fk
 
 from jaxkin._cli import main as _cli
 
@@ -18,8 +19,8 @@ def no_cache(monkeypatch):
 
 
 def _tip(q):
-    theta = np.cumsum(q, -1)
-    return np.stack([np.cos(theta).sum(-1), np.sin(theta).sum(-1)], -1)
+    q = np.asarray(q)
+    return np_planar_fk(np.ones(q.shape[-1]), q)[..., :2]
 
 
 def test_replay_round_trip(no_cache, tmp_path, capsys):

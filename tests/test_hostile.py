@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from robot_files import ARM5, MODELS
+from oracles import ARM5, MODELS
 
 import jaxkin as jk
 

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from oracles import np_planar_fk as np_fk
 
 import jaxkin as jk
 from jaxkin._ik.config import settings
@@ -43,26 +44,6 @@ ARM3 = jk.planar(list(L3))
 
 def wrap(a):
     return np.arctan2(np.sin(a), np.cos(a))
-
-
-def np_fk(lengths, q, joints=None):
-    """(..., 3) tip pose [x, y, theta] of a planar chain with base at the origin (NumPy).
-
-    From API.md: an R joint turns the frame by q_i, a P joint slides it by q_i along
-    its x axis; then the link runs along the frame's x axis.
-    """
-    q = np.asarray(q, np.float64)
-    joints = joints or "R" * len(lengths)
-    x = np.zeros(q.shape[:-1])
-    y = np.zeros(q.shape[:-1])
-    th = np.zeros(q.shape[:-1])
-    for i, (length, kind) in enumerate(zip(lengths, joints, strict=True)):
-        if kind == "R":
-            th = th + q[..., i]
-        else:
-            x, y = x + q[..., i] * np.cos(th), y + q[..., i] * np.sin(th)
-        x, y = x + length * np.cos(th), y + length * np.sin(th)
-    return np.stack([x, y, th], -1)
 
 
 def np_jac2(q):

@@ -12,14 +12,12 @@ fails here, not only on the device machine.
 
 from __future__ import annotations
 
-import os
-import sysconfig
-
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from oracles import ARM5, PANDA
 from scipy.spatial.transform import Rotation
 
 import jaxkin as jk
@@ -30,11 +28,6 @@ from jaxkin._ik.residual import residual
 from jaxkin._ik.solve import Options
 from jaxkin._math.so3 import log_entries
 
-ARM5 = os.path.join(os.path.dirname(__file__), "models", "arm5.xml")  # R R P R R, a site
-PANDA = os.path.join(
-    sysconfig.get_paths()["purelib"],
-    "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf",
-)
 TOL = 1e-9
 
 

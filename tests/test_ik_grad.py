@@ -14,19 +14,18 @@ point and its +-h neighbours) and `jvp` along basis directions that move lane 0 
 from __future__ import annotations
 
 import dataclasses
-import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from oracles import ARM6, np_planar_fk
 
 import jaxkin as jk
 
 TOL = 1e-12  # solver tolerance for the finite-difference checks
 H = 1e-5  # finite-difference step (truncation ~H^2, solver noise ~1e-14 / H)
 FD_ATOL = 1e-6
-ARM6 = os.path.join(os.path.dirname(__file__), "models", "arm6.urdf")
 
 
 def np_tip_jacobians(lengths, q):
@@ -43,8 +42,7 @@ def np_tip_jacobians(lengths, q):
 
 
 def np_tip(lengths, q):
-    phi = np.cumsum(q)
-    return np.array([np.sum(lengths * np.cos(phi)), np.sum(lengths * np.sin(phi))])
+    return np_planar_fk(np.asarray(lengths), q)[:2]
 
 
 def fd_and_jvp(solve, point, directions):

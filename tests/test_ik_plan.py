@@ -7,6 +7,7 @@ checks its answers against an independent NumPy fk.
 
 import numpy as np
 import pytest
+from oracles import np_planar_fk
 
 import jaxkin as jk
 from jaxkin._ik.config import Settings, settings
@@ -17,8 +18,7 @@ ARM = jk.planar(LENGTHS)
 
 
 def _tip(q):
-    theta = np.cumsum(q, -1)
-    return np.stack([np.cos(theta) @ LENGTHS, np.sin(theta) @ LENGTHS], -1)
+    return np_planar_fk(LENGTHS, q)[..., :2]
 
 
 def test_plan_arithmetic():

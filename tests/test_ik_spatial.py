@@ -10,67 +10,18 @@ batches per robot with `restarts=8`, and one target of arm5.
 
 from __future__ import annotations
 
-import os
-import sysconfig
-
 import jax
 import mujoco
 import numpy as np
 import pytest
+from oracles import ARM5, PANDA, MjFk, rotation_angle
 
 import jaxkin as jk
 from jaxkin._model.load import compile_model
 
-ARM5 = os.path.join(os.path.dirname(__file__), "models", "arm5.xml")
-PANDA = os.path.join(
-    sysconfig.get_paths()["purelib"],
-    "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf",
-)
 BATCH = 64
 RESTARTS = 8
 TOL = 1e-6  # the float64 default for method="lm"
-
-
-class MjFk:
-    """End-effector poses from C MuJoCo (`mj_kinematics`) of a chain's joints."""
-
-    def __init__(self, model, joint_names, ee):
-        self.model = model
-        self.data = mujoco.MjData(model)
-        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joint_names]
-        assert min(ids) >= 0
-        self.adr = [model.jnt_qposadr[j] for j in ids]
-        self.site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, ee)
-        self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ee)
-        assert self.site >= 0 or self.body >= 0
-
-    def __call__(self, q):
-        """(..., 4, 4) poses of (..., n) joint values."""
-        q = np.asarray(q, np.float64)
-        out = np.zeros(q.shape[:-1] + (4, 4))
-        for i in np.ndindex(q.shape[:-1]):
-            self.data.qpos[:] = self.model.qpos0
-            self.data.qpos[self.adr] = q[i]
-            mujoco.mj_kinematics(self.model, self.data)
-            if self.site >= 0:
-                pos, rot = self.data.site_xpos[self.site], self.data.site_xmat[self.site]
-            else:
-                pos, rot = self.data.xpos[self.body], self.data.xmat[self.body]
-            out[i][:3, :3] = rot.reshape(3, 3)
-            out[i][:3, 3] = pos
-            out[i][3, 3] = 1.0
-        return out
-
-
-def rotation_angle(ra, rb):
-    """Angle (rad) of ra^T rb, accurate near 0 (atan2 of the sine and cosine parts)."""
-    m = np.swapaxes(ra, -1, -2) @ rb
-    skew = m - np.swapaxes(m, -1, -2)
-    sin = 0.5 * np.linalg.norm(
-        np.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]]), axis=0
-    )
-    cos = 0.5 * (np.trace(m, axis1=-2, axis2=-1) - 1.0)
-    return np.arctan2(sin, cos)
 
 
 def in_limit_box(chain):

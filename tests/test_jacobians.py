@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from oracles import ARM5
 from planar_specs import PLANAR_SPECS
-from robot_files import ARM5
 
 import jaxkin as jk
 

@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import os
 import pathlib
-import sysconfig
 
 import jax
 import mujoco
 import numpy as np
 import pytest
+from oracles import MODELS, PANDA
 
 import jaxkin as jk
 from jaxkin._model.load import compile_model
 
-MODELS = os.path.join(os.path.dirname(__file__), "models")
 ARM5 = os.path.join(MODELS, "arm5.xml")
 ARM6 = os.path.join(MODELS, "arm6.urdf")
 
@@ -246,10 +245,6 @@ def test_ball_joint_on_the_path():
     assert jk.load(BALL, ee="lower", base="upper").joint_names == ("elbow",)
 
 
-PANDA = os.path.join(
-    sysconfig.get_paths()["purelib"],
-    "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf",
-)
 _LINK = (
     '<link name="{}"><inertial><mass value="1"/>'
     '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'

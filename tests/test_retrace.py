@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from jax import monitoring
-from robot_files import ARM5
+from oracles import ARM5
 
 import jaxkin as jk
 

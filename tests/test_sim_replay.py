@@ -12,7 +12,7 @@ An MJX step takes long to compile on a CPU, so every replay here has the same sh
 import mujoco
 import numpy as np
 import pytest
-from robot_files import ARM5
+from oracles import ARM5
 
 import jaxkin as jk
 from jaxkin.sim import _replay

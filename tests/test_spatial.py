@@ -13,8 +13,6 @@ that the reference is not only MuJoCo reading our preprocessed URDF.
 from __future__ import annotations
 
 import dataclasses
-import os
-import sysconfig
 import xml.etree.ElementTree as ET
 
 import jax
@@ -22,17 +20,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from oracles import ARM5, ARM6, PANDA
 
 import jaxkin as jk
 from jaxkin._model.load import compile_model
-
-MODELS = os.path.join(os.path.dirname(__file__), "models")
-ARM5 = os.path.join(MODELS, "arm5.xml")
-ARM6 = os.path.join(MODELS, "arm6.urdf")
-PANDA = os.path.join(
-    sysconfig.get_paths()["purelib"],
-    "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf",
-)
 
 # One body carrying three joints (hinge, slide, hinge) at different anchors, in degrees
 # (MJCF's default), with a nonzero ref; and the same kinematics written with one joint
@@ -428,7 +419,7 @@ def test_joint_scan_unrolled_on_accelerators_and_equal(monkeypatch):
     the same frames and Jacobians (the chain's static `unroll` is part of the compile key)."""
     from jaxkin._model.spatial import scan_unroll
 
-    chain = jk.load(os.path.join(os.path.dirname(__file__), "models", "arm5.xml"), ee="link5")
+    chain = jk.load(ARM5, ee="link5")
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     assert scan_unroll(chain) is True
     monkeypatch.setattr(jax, "default_backend", lambda: "cpu")

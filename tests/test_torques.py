@@ -10,7 +10,7 @@ import jax
 import mujoco
 import numpy as np
 import pytest
-from robot_files import ARM5
+from oracles import ARM5
 
 import jaxkin as jk
 

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from robot_files import ARM5
+from oracles import ARM5
 
 import jaxkin as jk
 

@@ -1,0 +1,84 @@
+"""What the tests compare jaxkin with, shared: the robot files that ship with the tests
+(paths built from this file's location, so the suite runs from any folder), a NumPy
+planar fk written from API.md, C MuJoCo's end-effector poses, and the angle between
+rotations. Each is independent of jaxkin's own kinematics.
+"""
+
+import os
+import sysconfig
+
+import mujoco
+import numpy as np
+
+MODELS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models")
+#: a 5-joint MJCF arm with a slide (RRPRR), site "tool"
+ARM5 = os.path.join(MODELS, "arm5.xml")
+#: a 6-joint URDF arm
+ARM6 = os.path.join(MODELS, "arm6.urdf")
+#: the Franka Panda URDF that example-robot-data (a test dependency) ships
+PANDA = os.path.join(
+    sysconfig.get_paths()["purelib"],
+    "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf",
+)
+
+
+def np_planar_fk(lengths, q, joints=None):
+    """(..., 3) tip pose [x, y, theta] of a planar chain with base at the origin (NumPy).
+
+    From API.md: an R joint turns the frame by q_i, a P joint slides it by q_i along
+    its x axis; then the link runs along the frame's x axis.
+    """
+    q = np.asarray(q, np.float64)
+    joints = joints or "R" * len(lengths)
+    x = np.zeros(q.shape[:-1])
+    y = np.zeros(q.shape[:-1])
+    th = np.zeros(q.shape[:-1])
+    for i, (length, kind) in enumerate(zip(lengths, joints, strict=True)):
+        if kind == "R":
+            th = th + q[..., i]
+        else:
+            x, y = x + q[..., i] * np.cos(th), y + q[..., i] * np.sin(th)
+        x, y = x + length * np.cos(th), y + length * np.sin(th)
+    return np.stack([x, y, th], -1)
+
+
+class MjFk:
+    """End-effector poses from C MuJoCo (`mj_kinematics`) of a chain's joints."""
+
+    def __init__(self, model, joint_names, ee):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joint_names]
+        assert min(ids) >= 0
+        self.adr = [model.jnt_qposadr[j] for j in ids]
+        self.site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, ee)
+        self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ee)
+        assert self.site >= 0 or self.body >= 0
+
+    def __call__(self, q):
+        """(..., 4, 4) poses of (..., n) joint values."""
+        q = np.asarray(q, np.float64)
+        out = np.zeros(q.shape[:-1] + (4, 4))
+        for i in np.ndindex(q.shape[:-1]):
+            self.data.qpos[:] = self.model.qpos0
+            self.data.qpos[self.adr] = q[i]
+            mujoco.mj_kinematics(self.model, self.data)
+            if self.site >= 0:
+                pos, rot = self.data.site_xpos[self.site], self.data.site_xmat[self.site]
+            else:
+                pos, rot = self.data.xpos[self.body], self.data.xmat[self.body]
+            out[i][:3, :3] = rot.reshape(3, 3)
+            out[i][:3, 3] = pos
+            out[i][3, 3] = 1.0
+        return out
+
+
+def rotation_angle(ra, rb):
+    """Angle (rad) of ra^T rb, accurate near 0 (atan2 of the sine and cosine parts)."""
+    m = np.swapaxes(ra, -1, -2) @ rb
+    skew = m - np.swapaxes(m, -1, -2)
+    sin = 0.5 * np.linalg.norm(
+        np.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]]), axis=0
+    )
+    cos = 0.5 * (np.trace(m, axis1=-2, axis2=-1) - 1.0)
+    return np.arctan2(sin, cos)
