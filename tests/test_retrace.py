@@ -8,7 +8,6 @@ shapes, new geometry for a chain of the same structure, new tolerances, iteratio
 budgets and keys must cause neither.
 """
 
-import contextlib
 import dataclasses
 import gc
 import resource
@@ -18,29 +17,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from jax import monitoring
+from instruments import compile_events
 from oracles import ARM5
 
 import jaxkin as jk
-
-TRACE = "/jax/core/compile/jaxpr_trace_duration"
-COMPILE = "/jax/core/compile/backend_compile_duration"
-
-
-@contextlib.contextmanager
-def compile_events():
-    """Collects (event, function name) for every trace and backend compile inside."""
-    seen = []
-
-    def listener(event, duration, **kwargs):
-        if event in (TRACE, COMPILE):
-            seen.append((event.rsplit("/", 1)[-1], kwargs.get("fun_name")))
-
-    monitoring.register_event_duration_secs_listener(listener)
-    try:
-        yield seen
-    finally:
-        monitoring.unregister_event_duration_listener(listener)
 
 
 def _planar(lengths=(1.0, 0.5, 0.25), offsets=(0.1, -0.2, 0.3), base=(0.0, 0.0, 0.0)):

@@ -12,6 +12,7 @@ An MJX step takes long to compile on a CPU, so every replay here has the same sh
 import mujoco
 import numpy as np
 import pytest
+from instruments import compile_events
 from oracles import ARM5
 
 import jaxkin as jk
@@ -292,11 +293,11 @@ def test_batched_replay_equals_single_replays(arm, pair, runs):
 
 
 def test_second_call_does_not_retrace(arm, quintic, runs):
-    before = _replay._TRACES
     heavier = jk.planar([L1, L2], link_masses=[2.0, 1.0], ee_mass=0.5)
-    for controller in ("position", "computed_torque", "torque"):
-        rep = jk.sim.replay(heavier, quintic, controller=controller, torque_limit=50.0)
-    assert _replay._TRACES == before
+    with compile_events() as seen:
+        for controller in ("position", "computed_torque", "torque"):
+            rep = jk.sim.replay(heavier, quintic, controller=controller, torque_limit=50.0)
+    assert not [name for _, name in seen if "_kernel_fn" in str(name)], seen
     assert np.isfinite(np.asarray(rep.q)).all()
 
 

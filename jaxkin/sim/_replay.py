@@ -20,7 +20,6 @@ from ._model import arm_model, import_mjx
 MAX_PHYSICS_DT = 0.002
 
 #: how many times the replay kernel was traced (a test reads it to see the cache work)
-_TRACES = 0
 
 
 def default_substeps(tick_s: float) -> int:
@@ -197,8 +196,6 @@ def _kernel_fn(
     mx, d0, chain, t, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps, qadr, dadr
 ):
     """The `Replay` of a batch (..., T, n) of commands (see `replay`)."""
-    global _TRACES
-    _TRACES += 1
     lead, (steps, n) = q_cmd.shape[:-2], q_cmd.shape[-2:]
     dt, out = d0.qpos.dtype, q_cmd.dtype
 
