@@ -12,6 +12,8 @@ fails here, not only on the device machine.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -82,6 +84,51 @@ def test_pose_and_jacobian(request, name):
     np.testing.assert_allclose(rot, pose[:, :3, :3], atol=1e-14)
     np.testing.assert_allclose(pos, pose[:, :3, 3], atol=1e-14)
     np.testing.assert_allclose(jac, jk.jacobian(chain, q, method="autodiff"), atol=1e-13)
+
+
+def _random_chain(rng, joints):
+    """A serial MJCF chain of random geometry (body poses, axes, anchors, refs), site "tip"."""
+
+    def vec(k, scale):
+        return " ".join(f"{v:.17g}" for v in rng.uniform(-scale, scale, k))
+
+    body = "".join(
+        f'<body pos="{vec(3, 0.4)}" quat="{vec(4, 1.0)}"><joint name="j{k}" '
+        f'type="{"hinge" if kind == "R" else "slide"}" axis="{vec(3, 1.0)}" '
+        f'pos="{vec(3, 0.1)}" ref="{rng.uniform(-1, 1):.17g}"/>'
+        '<inertial pos="0 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>'
+        for k, kind in enumerate(joints)
+    )
+    xml = (
+        '<mujoco><compiler angle="radian"/><worldbody>' + body
+        + f'<site name="tip" pos="{vec(3, 0.3)}"/>' + "</body>" * len(joints)
+        + "</worldbody></mujoco>"
+    )  # fmt: skip
+    # one `source` for all: the geometry is traced, so every chain shares one compile
+    return dataclasses.replace(jk.load(xml, ee="tip"), source="random")
+
+
+def test_pose_and_jacobian_of_random_chains():
+    """The kernel's per-entry kinematics and the CPU scan come from one table of joint
+    constants (`_joint_constants`): equal on random chains of hinges and slides."""
+    rng = np.random.default_rng(11)
+
+    @jax.jit
+    def both(chain, q):
+        c = _ik_fused.constants(chain, jnp.float64, jnp.float64(TOL), jnp.float64(TOL), 50)
+        (rot, pos), jac = _ik_fused.pose_jacobian(c.__getitem__, chain.joints, _columns(q))
+        pose, ref_jac = chain._ee_pose_jacobian(q)
+        got_pose = jnp.concatenate([jnp.stack([jnp.stack(r, -1) for r in rot], -2),
+                                    jnp.stack(pos, -1)[..., None]], -1)  # fmt: skip
+        got_jac = jnp.stack([jnp.stack(r, -1) for r in jac], -2)
+        return got_pose - pose[..., :3, :], got_jac - ref_jac
+
+    for _ in range(6):
+        chain = _random_chain(rng, "RPRRPR")
+        q = rng.uniform(-2.0, 2.0, (16, chain.dof))
+        d_pose, d_jac = both(chain, q)
+        assert np.abs(np.asarray(d_pose)).max() < 1e-13
+        assert np.abs(np.asarray(d_jac)).max() < 1e-13
 
 
 def test_so3_log_against_scipy():
