@@ -9,11 +9,12 @@ reading and writing its intermediates in memory, plus a device-to-host read of t
 loop's condition per step; here a whole solve is one launch (on an H100, 13x faster at
 2000 targets and 3.5x at 1e6: bench/README.md, "On a GPU", run 3).
 
-The algorithm is `_queue`'s for an item with one seed: start at the seed (projected into
-the limits), take up to `max_iters` LM steps, stop at convergence, at a local minimum
-(damping above 1e10) or when the cost stops decreasing; the accepted point is always the
-best one seen. `jaxkin._ik.solve` then picks, per target, the first seed that converged (else
-the one of least cost), as for seeds run side by side in XLA.
+The algorithm is the work queue's (`jaxkin._ik.queue`) for an item with one seed, with
+the schedule of `jaxkin._ik.lm`: start at the seed (projected into the limits), take up
+to `max_iters` LM steps, stop at convergence, at a local minimum or when the cost stops
+decreasing; the accepted point is always the best one seen. `jaxkin._ik.solve.pick`
+then keeps, per target, the first seed that converged (else the one of least cost), as
+for seeds run side by side in XLA.
 
 Everything is written on lists of per-item vectors (``(block,)`` arrays), so the same
 functions run inside the kernel and, for the tests, as plain jax code on whole batches.

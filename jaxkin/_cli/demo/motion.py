@@ -1,7 +1,7 @@
 """`jaxkin demo`, second half: trajectories, the simulated arm, and the pictures.
 
-Each section follows `jaxkin._demo`'s pattern (compute, compare with an independent
-reference, return a `Section`) and, when ``ctx.out`` is set, writes its figures there
+Each section follows the demo's pattern (compute, compare with an independent
+reference, return a `report.Section`) and, when ``ctx.out`` is set, writes its figures there
 (PNGs and GIFs, listed in ``Section.values["files"]``). The simulated arm is the
 course's 2-DOF arm: unit links, 1 kg rods hanging in a vertical plane, at 100 Hz.
 """
