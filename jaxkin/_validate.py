@@ -8,6 +8,8 @@ silent wrong answer).
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -136,3 +138,11 @@ def frame_index(chain, frame, name: str = "frame") -> int:
             f"{name}: expected an index in [{-n1}, {n1 - 1}] ({n1} frames), got {frame}"
         )
     return int(frame) % n1
+
+
+def memory_bytes() -> int:
+    """This machine's physical memory in bytes (2^40 where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 1 << 40

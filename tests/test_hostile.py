@@ -23,6 +23,7 @@ import pytest
 from oracles import ARM5, MODELS
 
 import jaxkin as jk
+import jaxkin._validate
 
 
 @pytest.fixture(scope="module")
@@ -621,7 +622,7 @@ def test_traj_sizes_that_cannot_fit_are_refused(monkeypatch):
     with raises("rate_hz", "samples"):
         jk.traj.through_workspace_points(jk.planar([1, 1]), [[1.0, 1.0]], [0, 0], rate_hz=1e12)
     # the bound is the output's bytes against the memory: 2 float64 joints take 16 B a step
-    monkeypatch.setattr(jk.traj._lines, "memory_bytes", lambda: 1000)
+    monkeypatch.setattr(jaxkin._validate, "memory_bytes", lambda: 1000)
     assert jk.traj.linear_joint([0.0, 0.0], [1.0, 1.0], 62).shape == (62, 2)
     with raises("steps", "63 samples"):
         jk.traj.linear_joint([0.0, 0.0], [1.0, 1.0], 63)

@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 
+from .. import _validate as v
 from .._errors import JaxkinError
 from ..traj import PROFILES
 from .main import writing
@@ -75,14 +76,6 @@ def _links(text, n):
     return links
 
 
-def _memory_bytes() -> float:
-    """This machine's physical memory in bytes (1 TiB where the OS does not say)."""
-    try:
-        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, ValueError, OSError):
-        return 2.0**40
-
-
 def _check_samples(args, segments: int, joints: int) -> None:
     """--segment and --rate give W segments of M = round(segment * rate) sample intervals,
     T = W M + 1 samples (as `jk.traj` lays them out): at least one per segment, and few
@@ -97,7 +90,7 @@ def _check_samples(args, segments: int, joints: int) -> None:
         )
     samples = segments * per + 1
     need = samples * 4.0 * (1 + 4 * joints + 4)
-    have = _memory_bytes()
+    have = v.memory_bytes()
     if need > have:
         raise JaxkinError(
             f"--rate: {args.rate:g} Hz over {segments} segment(s) of {args.segment:g} s makes "

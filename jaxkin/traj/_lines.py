@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from functools import partial
 
 import jax
@@ -11,6 +10,7 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
+from .._kinematics import end_effector
 from .._model.chain import check_chain
 from . import _workspace as ws
 
@@ -23,19 +23,11 @@ def check_steps(steps, name: str = "steps") -> int:
     return int(steps)
 
 
-def memory_bytes() -> int:
-    """This machine's physical memory in bytes (2^40 where the OS does not say)."""
-    try:
-        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return 1 << 40
-
-
 def check_fits(name: str, samples: int, bytes_per_sample: int, what: str):
     """Raise unless `samples` samples of `bytes_per_sample` bytes fit in this machine's
     memory: a larger output fails to allocate (or aborts the process when first used)."""
     need = samples * bytes_per_sample
-    have = memory_bytes()
+    have = v.memory_bytes()
     if need > have:
         raise JaxkinError(
             f"{name}: {what} asks for {samples} samples ({need / 2**30:.3g} GiB of output), "
@@ -91,9 +83,9 @@ def _workspace_line(chain, q_start, goal, key, *, kind, steps, opts):
     """Flat batch: q_start (B, n), goal (B, ...). Returns (IKResult, targets), (B, steps)."""
 
     def one(q0, g):
-        a = ws.start_goal(chain, kind, q0)
+        a = chain.goal(kind, end_effector(chain, q0))
         s = jnp.linspace(0.0, 1.0, steps, dtype=g.dtype)
-        targets = jax.vmap(lambda si: ws.point_at(chain, kind, a.astype(g.dtype), g, si))(s)
+        targets = jax.vmap(lambda si: chain.interpolate(kind, a.astype(g.dtype), g, si))(s)
         return ws.solve_along(chain, kind, targets, q0, key, opts), targets
 
     if q_start.shape[0] == 1:  # the common single path compiles faster without `vmap`
@@ -153,7 +145,7 @@ def linear_workspace(chain, q_start, goal, steps, *, full_output=False, **ik_opt
     steps = check_steps(steps)
     q_start = v.joint_config(chain, q_start, "q_start")
     goal = v.as_float(goal, "goal")
-    kind, tail = ws.goal_kind(chain, goal, "goal")
+    kind, tail = chain.target_kind(goal, "goal")
     v.check_finite(q_start, "q_start")
     v.check_finite(goal, "goal")
     opts, key = ws.parse_ik_options(ik_opts)

@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import _validate as v
 from .._errors import JaxkinError
+from .._kinematics import end_effector
 from .._model.chain import check_chain
 from . import _profiles as pr
 from . import _workspace as ws
@@ -154,13 +155,13 @@ def _workspace_motion(chain, q_start, points, key, seg, local, t, profile, blend
     dt = points.dtype
 
     def one(q0, pts):
-        a = ws.start_goal(chain, kind, q0).astype(dt)
+        a = chain.goal(kind, end_effector(chain, q0)).astype(dt)
         anchors = jnp.concatenate([a[None], pts], 0)
         s, sd, sdd = _scaled(profile, blend, m, rate, local, dt)
         seg_a, seg_b = anchors[seg], anchors[seg + 1]
-        targets = jax.vmap(lambda x, y, si: ws.point_at(chain, kind, x, y, si))(seg_a, seg_b, s)
+        targets = jax.vmap(lambda x, y, si: chain.interpolate(kind, x, y, si))(seg_a, seg_b, s)
         res = ws.solve_along(chain, kind, targets, q0, key, opts)
-        dx = jax.vmap(lambda x, y: ws.tangent(chain, kind, x, y))(seg_a, seg_b)
+        dx = jax.vmap(lambda x, y: chain.path_tangent(kind, x, y))(seg_a, seg_b)
         qd, qdd = jax.vmap(lambda q, xd, xdd: ws.joint_rates(chain, kind, q, xd, xdd))(
             res.q, dx * sd[:, None], dx * sdd[:, None]
         )
@@ -220,7 +221,7 @@ def through_workspace_points(
     profile, blend = _check_profile_args(profile, blend)
     q_start = v.joint_config(chain, q_start, "q_start")
     pts = v.as_float(points, "points")
-    kind, tail = ws.goal_kind(chain, pts, "points")
+    kind, tail = chain.target_kind(pts, "points")
     if pts.ndim < tail + 1 or pts.shape[pts.ndim - tail - 1] < 1:
         raise JaxkinError(
             f"points: expected shape (..., W, {' x '.join(map(str, pts.shape[pts.ndim - tail :]))})"

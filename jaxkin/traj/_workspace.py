@@ -1,10 +1,10 @@
-"""Straight workspace paths and the warm-started IK that follows them.
+"""The warm-started IK that follows a straight workspace path, and its joint rates.
 
-A path runs from pose `a` to pose `b` in the goal's own format: planar (2,) positions
-or (3,) poses [x, y, theta]; spatial (3,) positions or (4, 4) poses. Positions move on
-the segment between them, a planar angle by the shorter way round, a spatial rotation
-along the geodesic R(s) = exp(s phi) R_a with phi = log(R_b R_a^T) (world frame), so
-the angular velocity is phi ds/dt, the same axis throughout.
+A path runs from goal `a` to goal `b` in the goal's own format (a chain's target kinds);
+the chain interpolates it (`Chain.interpolate`, `Chain.path_tangent`): positions on the
+segment between them, a planar angle by the shorter way round, a spatial rotation along
+the geodesic R(s) = exp(s phi) R_a with phi = log(R_b R_a^T) (world frame), so the
+angular velocity is phi ds/dt, the same axis throughout.
 """
 
 from __future__ import annotations
@@ -16,21 +16,10 @@ from .. import _validate as v
 from .._errors import JaxkinError
 from .._ik.api import ik
 from .._ik.residual import residual
-from .._kinematics import end_effector
 from .._math.linalg import damped_pinv
 
 # keywords of jk.ik that a path may set (q0 is the warm start; a path is one batch)
 IK_OPTIONS = ("method", "restarts", "key", "tol", "max_iters", "step", "limits")
-
-
-def goal_kind(chain, goal, name: str) -> tuple[str, int]:
-    """("position" | "pose", number of trailing axes of one goal)."""
-    return chain.target_kind(goal, name)
-
-
-def task_rows(chain, kind: str) -> slice:
-    """The rows of the end-effector Jacobian that a goal of this kind constrains."""
-    return chain.task_rows(kind)
 
 
 def parse_ik_options(ik_opts: dict):
@@ -58,21 +47,6 @@ def parse_ik_options(ik_opts: dict):
     return tuple(static), key
 
 
-def start_goal(chain, kind: str, q):
-    """The end-effector pose at `q` (n,) in the goal format of `kind`."""
-    return chain.goal(kind, end_effector(chain, q))
-
-
-def point_at(chain, kind: str, a, b, s):
-    """The target at path parameter s (a scalar) between goals a and b."""
-    return chain.interpolate(kind, a, b, s)
-
-
-def tangent(chain, kind: str, a, b):
-    """d target / ds between goals a and b, in the coordinates of the Jacobian rows."""
-    return chain.path_tangent(kind, a, b)
-
-
 def solve_along(chain, kind: str, targets, q_start, key, opts):
     """IK at every target in turn, each warm-started from the answer before.
 
@@ -89,7 +63,7 @@ def solve_along(chain, kind: str, targets, q_start, key, opts):
         kwargs["key"] = key
     dt = jnp.result_type(q_start, targets)
     prev = jnp.concatenate([targets[:1], targets[:-1]], 0)
-    dx = jax.vmap(lambda a, b: tangent(chain, kind, a, b))(prev, targets)
+    dx = jax.vmap(lambda a, b: chain.path_tangent(kind, a, b))(prev, targets)
 
     def step(q, inputs):
         target, d = inputs
@@ -114,7 +88,7 @@ def joint_rates(chain, kind: str, q, xd, xdd):
     field that a warm-started IK path follows (each solver step lies in J's row space).
     One sample: q (n,), xd and xdd (m,).
     """
-    rows = task_rows(chain, kind)
+    rows = chain.task_rows(kind)
 
     def rate(q, y):
         jac = chain._ee_pose_jacobian(q)[1][rows]
