@@ -38,7 +38,7 @@ __all__ = ["load_waypoints", "sample_names", "sample_waypoints", "save_waypoints
 _FORMATS = (".npz", ".csv", ".mat")
 _KEY = "waypoints"
 #: what reading a damaged .npz raises (a bad zip directory or member, a truncated array)
-_NPZ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
+NPZ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
 
 
 def _path(path, name: str = "path") -> str:
@@ -65,9 +65,9 @@ def _scipy_io(path: str):
 
 
 @contextlib.contextmanager
-def _open_npz(path: str):
+def open_npz(path: str):
     """`np.load` of an .npz archive, as a context (the `NpzFile`); raises one of
-    `_NPZ_ERRORS` for a damaged file or one that is not an archive (a bare .npy)."""
+    `NPZ_ERRORS` for a damaged file or one that is not an archive (a bare .npy)."""
     with open(path, "rb") as fh:  # ours to close, also when np.load fails
         data = np.load(fh, allow_pickle=False)
         if not isinstance(data, np.lib.npyio.NpzFile):
@@ -78,14 +78,14 @@ def _open_npz(path: str):
 
 def _read_npz(path: str, key: str | None):
     try:
-        with _open_npz(path) as f:
+        with open_npz(path) as f:
             keys = list(f.files)
             want = key if key is not None else _KEY
             if want in keys:
                 return np.asarray(f[want])
             if key is None and len(keys) == 1:
                 return np.asarray(f[keys[0]])
-    except _NPZ_ERRORS as exc:
+    except NPZ_ERRORS as exc:
         raise JaxkinError(f"path {path!r}: not a readable .npz file ({exc})") from None
     raise JaxkinError(
         f"path {path!r}: expected an array named {want!r}"
@@ -102,7 +102,7 @@ def _is_number(cell: str) -> bool:
     return True
 
 
-def _read_csv(path: str, label: str | None = None, what: str = "waypoints"):
+def read_csv(path: str, label: str | None = None, what: str = "waypoints"):
     """The numbers of a CSV file, (rows, columns) float64; errors start with `label`
     (default ``path 'PATH'``) and name the line. Blank lines and ``#`` lines are
     skipped, and so is a first row without any number in it (a header); any other
@@ -231,7 +231,7 @@ def load_waypoints(path, *, key=None, dof=None):
     if suffix == ".npz":
         arr = _read_npz(path, key)
     elif suffix == ".csv":
-        arr = _read_csv(path)
+        arr = read_csv(path)
     else:
         arr = _read_mat(path, key)
     arr = _check(np.asarray(arr), path, dof)

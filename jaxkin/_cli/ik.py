@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 from .._errors import JaxkinError
-from ..io import _NPZ_ERRORS, _open_npz, _read_csv
+from ..io import NPZ_ERRORS, open_npz, read_csv
 from .main import writing
 
 try:
@@ -66,7 +66,7 @@ def load_targets(path: str) -> np.ndarray:
         raise JaxkinError(f"--targets: no such file {path!r}")
     ext = os.path.splitext(path)[1].lower()
     if ext == ".csv":
-        arr = _read_csv(path, f"--targets {path!r}", "targets")
+        arr = read_csv(path, f"--targets {path!r}", "targets")
     elif ext in (".npy", ".npz"):
         arr = _read_array(path, ext)
     else:
@@ -92,7 +92,7 @@ def _read_array(path: str, ext: str) -> np.ndarray:
         if ext == ".npy":
             with open(path, "rb") as fh:
                 return np.lib.format.read_array(fh, allow_pickle=False)
-        with _open_npz(path) as data:
+        with open_npz(path) as data:
             names = list(data.files)
             name = "targets" if "targets" in names else (names[0] if len(names) == 1 else None)
             if name is None:
@@ -103,7 +103,7 @@ def _read_array(path: str, ext: str) -> np.ndarray:
             return data[name]
     except JaxkinError:
         raise
-    except _NPZ_ERRORS as exc:
+    except NPZ_ERRORS as exc:
         raise JaxkinError(f"--targets: cannot read {path!r} ({exc})") from None
 
 
@@ -161,9 +161,9 @@ def _read_chunk(path: str, rows: int, dof: int):
     """The arrays of a finished chunk, or None if it is missing, unreadable or not one
     (other names, shapes or kinds of dtype)."""
     try:
-        with _open_npz(path) as data:
+        with open_npz(path) as data:
             arrays = {name: data[name] for name in FIELDS}
-    except (KeyError, *_NPZ_ERRORS):
+    except (KeyError, *NPZ_ERRORS):
         return None
     if arrays["q"].shape != (rows, dof) or any(arrays[f].shape != (rows,) for f in FIELDS[1:]):
         return None

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from . import checks, motion
-from .report import Context, Section, _dtype, format_markdown, format_text
+from .report import Context, Section, float_dtype, format_markdown, format_text
 
 SECTIONS = checks.SECTIONS + motion.SECTIONS
 
@@ -37,7 +37,7 @@ def run(
     if out is not None:
         os.makedirs(out, exist_ok=True)
     ctx = Context(quick=quick, out=out)
-    dtype = jnp.dtype(_dtype()).name
+    dtype = jnp.dtype(float_dtype()).name
     hint = " (set JAX_ENABLE_X64=1 for float64)" if dtype == "float32" else ""
     header = (
         f"jaxkin demo: {dtype}{hint}, jax {jax.__version__}, {jax.devices()[0].platform}"

@@ -15,7 +15,7 @@ import numpy as np
 
 from ... import traj
 from ..._model.planar import planar
-from .report import Context, Section, _dtype, _num, _sci, _vec
+from .report import Context, Section, float_dtype, num, sci, vec
 
 RATE_HZ = 100.0
 SEGMENT_S = 2.0
@@ -51,12 +51,12 @@ def joint_line(ctx: Context) -> Section:
     q_a = np.array([np.pi / 4, np.pi / 2, np.pi / 2])
     q_b = np.array([0.0, np.pi / 2, 0.0])
     steps = 100
-    Q = np.asarray(traj.linear_joint(jnp.asarray(q_a, _dtype()), q_b, steps), np.float64)
+    Q = np.asarray(traj.linear_joint(jnp.asarray(q_a, float_dtype()), q_b, steps), np.float64)
     # independent: a straight line has equal steps, (q_b - q_a) / (steps - 1) each
     step = np.diff(Q, axis=0)
     dev = float(np.abs(step - (q_b - q_a) / (steps - 1)).max())
     ends = float(max(np.abs(Q[0] - q_a).max(), np.abs(Q[-1] - q_b).max()))
-    tol = 10 * float(np.finfo(_dtype()).eps) * np.pi
+    tol = 10 * float(np.finfo(float_dtype()).eps) * np.pi
     files: list[str] = []
     if ctx.out is not None:
         from ... import plot
@@ -64,7 +64,13 @@ def joint_line(ctx: Context) -> Section:
         t = np.arange(steps) / (steps - 1) * SEGMENT_S
         _save(ctx, plot.trajectory(arm, Q, t=t), "joint_line.png", files)
     rows = [
-        (f"joint {j + 1}", _num(q_a[j]), _num(q_b[j]), _num(step[:, j].mean()), _sci(dev))
+        (
+            f"joint {j + 1}",
+            num(q_a[j]),
+            num(q_b[j]),
+            num(step[:, j].mean()),
+            sci(dev),
+        )
         for j in range(3)
     ]
     return Section(
@@ -76,7 +82,7 @@ def joint_line(ctx: Context) -> Section:
         ),
         headers=("joint", "start (rad)", "end (rad)", "step (rad)", "max |step - mean|"),
         rows=rows,
-        check=f"every step equals (end - start) / 99 within {_sci(tol)}; ends exact",
+        check=f"every step equals (end - start) / 99 within {sci(tol)}; ends exact",
         ok=bool(dev <= tol and ends <= tol),
         values={"Q": Q, "max_step_deviation": dev, "files": files},
     )
@@ -85,7 +91,7 @@ def joint_line(ctx: Context) -> Section:
 def workspace_line(ctx: Context) -> Section:
     """The course's workspace line: RRR from [pi/4, pi/2, pi/2] to the point [1, 2]."""
     arm = planar([1.0, 1.0, 1.0])
-    q_a = jnp.asarray([np.pi / 4, np.pi / 2, np.pi / 2], _dtype())
+    q_a = jnp.asarray([np.pi / 4, np.pi / 2, np.pi / 2], float_dtype())
     goal = np.array([1.0, 2.0])
     steps = 100
     Q, res = traj.linear_workspace(arm, q_a, goal, steps, full_output=True)
@@ -105,7 +111,7 @@ def workspace_line(ctx: Context) -> Section:
         plot.animate(arm, Q, os.path.join(ctx.out, "workspace_line.gif"), t=t, every=3)
         files.append(os.path.join(ctx.out, "workspace_line.gif"))
     shown = [0, 25, 50, 75, 99]
-    rows = [(str(k), _vec(Q[k]), _vec(tip[k]), _sci(off[k]), _num(frac[k])) for k in shown]
+    rows = [(str(k), vec(Q[k]), vec(tip[k]), sci(off[k]), num(frac[k])) for k in shown]
     return Section(
         title="A straight line in the workspace: RRR from [pi/4, pi/2, pi/2] to the point [1, 2]",
         intro=(
@@ -117,8 +123,8 @@ def workspace_line(ctx: Context) -> Section:
         headers=("step", "q (rad)", "tip (m)", "off the line (m)", "fraction of the way"),
         rows=rows,
         check=(
-            f"every step solved; tip within {_sci(tol)} m of the line (max {_sci(off.max())}); "
-            f"progress monotone: {monotone}; largest joint step {_num(dq)} rad (no jumps)"
+            f"every step solved; tip within {sci(tol)} m of the line (max {sci(off.max())}); "
+            f"progress monotone: {monotone}; largest joint step {num(dq)} rad (no jumps)"
         ),
         ok=ok,
         values={"Q": Q, "tip": tip, "max_off_line": float(off.max()), "files": files},
@@ -134,7 +140,7 @@ def _peak_torque_move(profile: str):
     start = np.array([-np.pi / 2, 0.0])
     goal = np.array([[0.0, np.pi / 2]])
     tr = traj.through_waypoints(
-        jnp.asarray(goal, _dtype()), segment_duration=1.0, rate_hz=RATE_HZ, start=start,
+        jnp.asarray(goal, float_dtype()), segment_duration=1.0, rate_hz=RATE_HZ, start=start,
         profile=profile,
     )  # fmt: skip
     return sim.replay(arm, tr, controller="computed_torque")
@@ -157,7 +163,13 @@ def profiles_and_torque(ctx: Context) -> Section:
         v_max, a_max = float(sd.max()), float(np.abs(sdd).max())
         ok &= abs(v_max - v_ref) < 1e-3 and (a_ref is None or abs(a_max - a_ref) < 1e-2)
         rows.append(
-            (kind, _num(v_max), _num(v_ref), _num(a_max), "-" if a_ref is None else _num(a_ref))
+            (
+                kind,
+                num(v_max),
+                num(v_ref),
+                num(a_max),
+                "-" if a_ref is None else num(a_ref),
+            )
         )
     peaks = {}
     for kind in ("linear", "quintic"):
@@ -173,8 +185,8 @@ def profiles_and_torque(ctx: Context) -> Section:
             "course's 'better than nothing') starts and stops with a jump in speed, so its "
             "acceleration is unbounded at the ends: on the simulated 2-DOF arm (computed "
             "torque control, gravity on) the same 1 s move from hanging down to level needs "
-            f"a peak torque of {_num(peaks['linear'])} N m with it, against "
-            f"{_num(peaks['quintic'])} N m with 'quintic' (F = m a, and F is limited)."
+            f"a peak torque of {num(peaks['linear'])} N m with it, against "
+            f"{num(peaks['quintic'])} N m with 'quintic' (F = m a, and F is limited)."
         ),
         headers=("profile", "max s' (1/s)", "closed form", "max |s''| (1/s^2)", "closed form"),
         rows=rows,
@@ -198,7 +210,7 @@ def teach_and_repeat(ctx: Context) -> Section:
     rows, values, files = [], {}, []
     for controller in ("position", "computed_torque"):
         rep = sim.repeat_waypoints(
-            arm, jnp.asarray(way, _dtype()), SEGMENT_S, controller=controller
+            arm, jnp.asarray(way, float_dtype()), SEGMENT_S, controller=controller
         )
         q, q_cmd = np.asarray(rep.q, np.float64), np.asarray(rep.q_cmd, np.float64)
         err = float(np.abs(q - q_cmd).max())
@@ -206,7 +218,7 @@ def teach_and_repeat(ctx: Context) -> Section:
         at = np.arange(1, len(way) + 1) * int(round(SEGMENT_S * RATE_HZ))
         miss = float(np.linalg.norm(_tip_xy(q[at]) - _tip_xy(way), axis=-1).max())
         peak = float(np.abs(np.asarray(rep.tau)).max())
-        rows.append((controller, str(len(q)), _sci(err), _sci(miss), _num(peak)))
+        rows.append((controller, str(len(q)), sci(err), sci(miss), num(peak)))
         values[controller] = {"max_error": err, "waypoint_miss": miss, "peak_torque": peak}
         if controller == "computed_torque":
             fig = plot.replay(rep, chain=arm)
@@ -252,7 +264,7 @@ def drawing(ctx: Context) -> Section:
     if ctx.quick:
         points = points[:3]
     rep = sim.play_through_workspace_waypoints(
-        arm, jnp.asarray(points, _dtype()), SEGMENT_S, controller="computed_torque"
+        arm, jnp.asarray(points, float_dtype()), SEGMENT_S, controller="computed_torque"
     )
     ee, ee_cmd = np.asarray(rep.ee, np.float64), np.asarray(rep.ee_cmd, np.float64)
     m = int(round(SEGMENT_S * RATE_HZ))
@@ -275,7 +287,7 @@ def drawing(ctx: Context) -> Section:
         )
         files.append(path)
     rows = [
-        (str(k + 1), _vec(points[k]), _sci(miss_cmd[k]), _sci(miss[k])) for k in range(len(points))
+        (str(k + 1), vec(points[k]), sci(miss_cmd[k]), sci(miss[k])) for k in range(len(points))
     ]
     ok = bool(miss_cmd.max() < 1e-3 and miss.max() < 1e-2 and off_max < 1e-3)
     return Section(
@@ -285,8 +297,8 @@ def drawing(ctx: Context) -> Section:
             "sample 'star_xy', then draws straight lines from point to point (IK at every "
             "100 Hz sample, warm-started), 2 s per line, under computed-torque control. Misses "
             "are tip distances from each point at its tick, by a NumPy fk of the commanded and "
-            f"the simulated joints; the commanded tip stays within {_sci(off_max)} m of each "
-            f"straight line, and the simulated tip within {_sci(track)} m of the commanded one."
+            f"the simulated joints; the commanded tip stays within {sci(off_max)} m of each "
+            f"straight line, and the simulated tip within {sci(track)} m of the commanded one."
         ),
         headers=("point", "target (m)", "commanded miss (m)", "simulated miss (m)"),
         rows=rows,

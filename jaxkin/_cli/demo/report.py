@@ -37,26 +37,26 @@ class Section:
     values: dict[str, Any]
 
 
-def _dtype():
+def float_dtype():
     return jnp.result_type(float)
 
 
-def _eps() -> float:
-    return float(np.finfo(_dtype()).eps)
+def machine_eps() -> float:
+    return float(np.finfo(float_dtype()).eps)
 
 
-def _num(x) -> str:
+def num(x) -> str:
     """A number as printed in both the console and the summary (6 significant digits)."""
     x = float(x) + 0.0  # no "-0"
     return f"{x:.6g}"
 
 
-def _sci(x) -> str:
+def sci(x) -> str:
     return f"{float(x):.2e}"
 
 
-def _vec(xs) -> str:
-    return "[" + ", ".join(_num(x) for x in xs) + "]"
+def vec(xs) -> str:
+    return "[" + ", ".join(num(x) for x in xs) + "]"
 
 
 # -- output -----------------------------------------------------------------------------
