@@ -110,7 +110,7 @@ def _random_chain(rng, joints):
 
 def test_pose_and_jacobian_of_random_chains():
     """The kernel's per-entry kinematics and the CPU scan come from one table of joint
-    constants (`_joint_constants`): equal on random chains of hinges and slides."""
+    constants (`joint_constants`): equal on random chains of hinges and slides."""
     rng = np.random.default_rng(11)
 
     @jax.jit

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from .._math.so3 import log_entries
-from .._model.spatial import SpatialChain, _joint_constants
+from .._model.spatial import SpatialChain, joint_constants
 from . import lm
 
 # layout of the constants vector: per joint, the table c1, c0, c2 (27), the fixed shift
@@ -40,7 +40,7 @@ _END = 12
 def constants(chain, dt, tol_pos, tol_rot, max_iters):
     """The chain and the solver's scalars as one (C,) vector of dtype `dt`."""
     n = chain.dof
-    table, w = _joint_constants(chain, dt)
+    table, w = joint_constants(chain, dt)
     joints = jnp.concatenate(
         [
             table.reshape(n, 27),

@@ -226,7 +226,7 @@ def _compose(x, t):
     return sum(_at(x, m, 1, keep=True) * _at(t, m, 0, keep=True) for m in range(3)) + last
 
 
-def _joint_constants(chain, dt):
+def joint_constants(chain, dt):
     """Per joint, the local transform [L | l] = c1 + c0 cos(t) + c2 sin(t) | A_pos + w t.
 
     A hinge: A R(a, t) = A a a^T + (A - A a a^T) cos t + A [a]x sin t (Rodrigues), w = 0;
@@ -320,7 +320,7 @@ def _spatial_frames(chain: SpatialChain, q, out=()):
     theta = q.astype(dt).reshape((-1, n)).T - chain.refs.astype(dt)[:, None]  # (n, B)
     size = theta.shape[1]
     a_pos = chain.A_pos.astype(dt)
-    table, w = _joint_constants(chain, dt)
+    table, w = joint_constants(chain, dt)
     sin, cos = sincos(theta)  # once for all joints, stored: not recomputed per entry
     slides = "P" in chain.joints
 
