@@ -57,9 +57,14 @@ def compile_model(source: str):
     **Raises:** `JaxkinError` for a missing file, malformed XML, a root element other than
     ``<mujoco>`` or ``<robot>``, or a model MuJoCo cannot compile.
     """
+    return _compile(*read_source(source))
+
+
+def _compile(root, text, path):
+    """`compile_model` of a source already read by `read_source` (`root` is changed for
+    a URDF: its meshes are dropped)."""
     import mujoco
 
-    root, text, path = read_source(source)
     if root.tag == "robot":
         text, path = prepare_urdf(root), None
     try:
@@ -113,11 +118,10 @@ def read_source(source: str):
     return root, text, path
 
 
-def urdf_ranges(source: str) -> dict[str, tuple[float, float]]:
-    """{joint name: (lower, upper)} of a URDF's joints whose ``<limit>`` gives both bounds
-    (MuJoCo loads lower >= upper as unlimited, so `load` checks them here); {} for MJCF,
-    whose compiler refuses such ranges itself."""
-    root = read_source(source)[0]
+def urdf_ranges(root) -> dict[str, tuple[float, float]]:
+    """{joint name: (lower, upper)} of a URDF's joints (`root`, its parsed element) whose
+    ``<limit>`` gives both bounds (MuJoCo loads lower >= upper as unlimited, so `load`
+    checks them here); {} for MJCF, whose compiler refuses such ranges itself."""
     if root.tag != "robot":
         return {}
     out = {}
@@ -233,8 +237,10 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
     source = os.fsdecode(path_or_xml)
     if not is_xml_text(source) and os.path.isfile(source):
         source = os.path.abspath(source)
-    model = compile_model(source)
-    ranges, coupled = urdf_ranges(source), _coupled(model)
+    root, text, path = read_source(source)  # read once: the ranges and the model
+    ranges = urdf_ranges(root)
+    model = _compile(root, text, path)
+    coupled = _coupled(model)
     names = _names(model, mujoco.mjtObj.mjOBJ_JOINT, model.njnt)
 
     bodies = _names(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody)

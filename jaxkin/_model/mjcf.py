@@ -152,24 +152,20 @@ def _loaded_spec(chain):
     """The `mujoco.MjSpec` of a chain made by `jk.load`, read as `jk.load` read it."""
     import mujoco
 
-    from .load import is_xml_text, prepare_urdf
+    from .load import is_xml_text, prepare_urdf, read_source
 
     source = chain.source
     if not source:
         raise JaxkinError("chain: this SpatialChain keeps no model source (make it with jk.load)")
-    text = source if is_xml_text(source) else None
-    if text is None:
-        if not os.path.isfile(source):
-            raise JaxkinError(f"chain: the model file {source!r} of this chain no longer exists")
-        with open(source, encoding="utf-8-sig") as fh:
-            text = fh.read()
-    root = ET.fromstring(text.lstrip("\ufeff"))
+    if not is_xml_text(source) and not os.path.isfile(source):
+        raise JaxkinError(f"chain: the model file {source!r} of this chain no longer exists")
+    root, text, path = read_source(source)
     if root.tag == "robot":
         spec = mujoco.MjSpec.from_string(prepare_urdf(root))
-    elif is_xml_text(source):
+    elif path is None:
         spec = mujoco.MjSpec.from_string(text)
     else:
-        spec = mujoco.MjSpec.from_file(source)  # includes and assets resolve from its folder
+        spec = mujoco.MjSpec.from_file(path)  # includes and assets resolve from its folder
     spec.compiler.boundmass = max(spec.compiler.boundmass, _MIN_MASS)
     spec.compiler.boundinertia = max(spec.compiler.boundinertia, _MIN_INERTIA)
     return spec
