@@ -13,6 +13,7 @@ from .. import _validate as v
 from .._errors import JaxkinError
 from .._model.chain import check_chain
 from . import config, fused
+from .residual import within
 from .result import IKResult
 from .seeds import default_q0
 from .solve import Options, solve_batch
@@ -242,7 +243,7 @@ def ik(
         jnp.asarray(tol_pos, dt), jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
         jnp.asarray(step if fixed_step else 0.0, dt), chunk_size,
     )  # fmt: skip
-    success = (pos <= tol_pos) & (rot <= tol_rot)
+    success = within(chain, pos, rot, tol_pos, tol_rot)
     if limits:
         lim = chain.limits.astype(dt)
         success = success & jnp.all((q >= lim[:, 0]) & (q <= lim[:, 1]), -1)
@@ -250,8 +251,8 @@ def ik(
     return IKResult(
         q=q,
         success=success.reshape(batch),
-        pos_error=pos.reshape(batch),
-        rot_error=rot.reshape(batch),
+        pos_error=pos.reshape(batch + chain.ee_shape),
+        rot_error=rot.reshape(batch + chain.ee_shape),
         iterations=its.reshape(batch),
     )
 

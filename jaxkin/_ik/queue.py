@@ -17,7 +17,8 @@ import jax.numpy as jnp
 
 from .._math.linalg import dot_short, spd_solve
 from . import lm
-from .residual import residual, split_errors
+from .residual import converged as within_tol
+from .residual import residual
 
 
 def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
@@ -39,8 +40,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         return e, jac, dot_short(e, e)
 
     def converged(e):
-        pos, rot = split_errors(chain, opts.kind, e)
-        return (pos <= tol_pos) & (rot <= tol_rot)
+        return within_tol(chain, opts.kind, e, tol_pos, tol_rot)
 
     def first_lam(jac):
         if opts.method == "lm":

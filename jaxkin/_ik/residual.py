@@ -16,22 +16,37 @@ def residual(chain, kind: str, target, q):
 
     Batched over leading axes. Planar pose errors wrap the angle to (-pi, pi]; spatial
     pose errors use the rotation vector log(R_target R^T) (world frame).
-    Returns e (..., m) and J (..., m, n), m = 2 | 3 (planar) or 3 | 6 (spatial).
+    Returns e (..., m) and J (..., m, n), m = 2 | 3 (planar) or 3 | 6 (spatial) per end
+    effector.
     """
     pose, jac = chain._ee_pose_jacobian(q)
-    return chain.target_error(kind, target, pose), jac[..., chain.task_rows(kind), :]
+    return chain.target_error(kind, target, pose), chain.task_jacobian(kind, jac)
 
 
 def split_errors(chain, kind, e, safe=False):
-    """(pos_error, rot_error) norms of a residual; `safe`: with a zero gradient at zero
-    error (the solver's loop, never differentiated, uses the plain norm)."""
+    """(pos_error, rot_error) norms (..., *ee_shape) of a residual e (..., m), one pair per
+    end effector; `safe`: with a zero gradient at zero error (the solver's loop, never
+    differentiated, uses the plain norm)."""
     npos = chain.position_dim
+    per_ee = npos if kind == "position" else chain.task_dim
+    e = e.reshape(e.shape[:-1] + chain.ee_shape + (per_ee,))
     norm = _safe_norm if safe else _norm
     pos = norm(e[..., :npos])
     if kind == "position":
         # derived from pos, so that a sharded batch keeps its layout (a constant would not)
         return pos, jnp.where(jnp.isfinite(pos), pos * 0, 0.0)
     return pos, norm(e[..., npos:])
+
+
+def within(chain, pos, rot, tol_pos, tol_rot):
+    """(...) bool: every end effector's errors (..., *ee_shape) are within the tolerances."""
+    ok = (pos <= tol_pos) & (rot <= tol_rot)
+    return jnp.all(ok, tuple(range(ok.ndim - len(chain.ee_shape), ok.ndim)))
+
+
+def converged(chain, kind, e, tol_pos, tol_rot):
+    """(...) bool: the residuals e (..., m) are within the tolerances."""
+    return within(chain, *split_errors(chain, kind, e), tol_pos, tol_rot)
 
 
 def _norm(x):

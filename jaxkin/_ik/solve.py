@@ -22,7 +22,7 @@ from .config import Settings
 from .grad import implicit_solution
 from .plan import plan
 from .queue import queue
-from .residual import ERRORS, split_errors
+from .residual import ERRORS, split_errors, within
 from .seeds import seed_box
 
 
@@ -80,8 +80,7 @@ def pick(chain, opts, q, e, its, tol_pos, tol_rot):
     """Per target, the first attempt that converged, else the one of least cost:
     q (B, G, n), e (B, G, m), its (B, G) -> (q (B, n), e (B, m), its (B,))."""
     size = q.shape[0]
-    pos, rot = split_errors(chain, opts.kind, e)
-    ok = (pos <= tol_pos) & (rot <= tol_rot)
+    ok = within(chain, *split_errors(chain, opts.kind, e), tol_pos, tol_rot)
     cost = jnp.where(ok, -1.0, dot_short(e, e))
     best = jnp.argmin(jnp.where(jnp.isnan(cost), jnp.inf, cost), 1)
     pick = lambda x: jnp.take_along_axis(x, best.reshape((size, 1) + (1,) * (x.ndim - 2)), 1)[:, 0]  # noqa: E731
@@ -93,7 +92,7 @@ def solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step
     """`solve` over devices and chunks; the answers carry the implicit derivative of
     `jaxkin._ik.grad`.
 
-    Returns (q (B, n), pos_error (B,), rot_error (B,), iterations (B,)).
+    Returns (q (B, n), pos_error (B, *ee_shape), rot_error (B, *ee_shape), iterations (B,)).
     """
     # the loop is never differentiated: derivatives come from the optimality condition
     sg = jax.lax.stop_gradient
@@ -101,8 +100,7 @@ def solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step
         opts, sg(chain), sg(target), sg(q0), keys, sg(tol_pos), sg(tol_rot), max_iters,
         sg(step), chunk_size,
     )  # fmt: skip
-    pos, rot = split_errors(chain, opts.kind, e)
-    converged = (pos <= tol_pos) & (rot <= tol_rot)
+    converged = within(chain, *split_errors(chain, opts.kind, e), tol_pos, tol_rot)
     q, e = implicit_solution(ERRORS[opts.kind], opts.limits, chain, target, q, e, converged)
     pos, rot = split_errors(chain, opts.kind, e, safe=True)
     return q, pos, rot, its

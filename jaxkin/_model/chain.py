@@ -28,6 +28,9 @@ class Chain:
     pose_shape: tuple[int, ...]
     #: lengths a wrench may have: a force, or a force and a moment
     wrench_sizes: tuple[int, int]
+    #: the end-effector axes of a pose, a target, a Jacobian or an error norm: () for a
+    #: serial chain's one end effector, (k,) for a tree's k end effectors
+    ee_shape: tuple[int, ...] = ()
 
     @property
     def dof(self) -> int:
@@ -86,13 +89,21 @@ class Chain:
         """Host-side checks of concrete targets beyond their shape (default: none)."""
 
     def target_error(self, kind: str, target, pose):
-        """The residual rows e (..., m) = target - pose (m = position_dim, or task_dim
-        for a pose), whose derivative along q is ``-jacobian[task_rows(kind)]``."""
+        """The residual rows e (..., m) = target - pose, whose derivative along q is
+        ``-task_jacobian(kind, jacobian)``: per end effector (in the order of `ee_shape`)
+        its position_dim position rows, then for a pose its rotation rows (task_dim in
+        all)."""
         raise NotImplementedError
 
     def task_rows(self, kind: str) -> slice:
-        """The Jacobian rows a target of this kind constrains."""
+        """The rows of one end effector's Jacobian that a target of this kind constrains."""
         return slice(None) if kind == "pose" else slice(0, self.position_dim)
+
+    def task_jacobian(self, kind: str, jac):
+        """(..., m, n) the Jacobian of the residual rows of `target_error` (same order,
+        with the sign of -de/dq), from the (..., *ee_shape, task_dim, n) Jacobian of
+        `_ee_pose_jacobian`."""
+        return jac[..., self.task_rows(kind), :]
 
     def goal(self, kind: str, pose):
         """A pose in the format of a target of `kind` (a position or the pose itself)."""
