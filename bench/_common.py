@@ -50,6 +50,7 @@ def environment() -> dict[str, str]:
         "numpy": np.__version__,
         "mujoco": _version("mujoco"),
         "x64": str(jax.config.jax_enable_x64),
+        "commit": _commit(),
     }
     if hasattr(os, "getloadavg"):
         # other work on the machine inflates every time; say how busy it was
@@ -57,15 +58,47 @@ def environment() -> dict[str, str]:
     return env
 
 
+def _commit() -> str:
+    """The checkout's commit (and whether files differ from it), or "?" outside git."""
+    import subprocess
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        head = subprocess.run(
+            ["git", "-C", here, "rev-parse", "--short", "HEAD"],
+            capture_output=True, text=True, timeout=10, check=True,
+        ).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(
+            ["git", "-C", here, "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True, text=True, timeout=10, check=True,
+        ).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return "?"
+    return head + (" (with uncommitted changes)" if dirty else "")
+
+
 def _cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo, with its family, model and widest vector
+    extension (a generic name such as "Intel Xeon Processor" hides which one it is)."""
+    fields = {}
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
             for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
+                if not line.strip():
+                    break  # the first processor is enough
+                key, _, value = line.partition(":")
+                fields[key.strip()] = value.strip()
     except OSError:
         pass
-    return platform.processor() or "?"
+    name = fields.get("model name") or platform.processor() or "?"
+    flags = set(fields.get("flags", "").split())
+    vector = next((v for f, v in VECTOR_FLAGS if f in flags), None)
+    extra = [f"family {fields['cpu family']}, model {fields['model']}"] if "model" in fields else []
+    return name + (f" ({', '.join(extra + ([vector] if vector else []))})" if extra else "")
+
+
+#: /proc/cpuinfo flag -> the vector extension it names, widest first
+VECTOR_FLAGS = (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX"), ("sse4_2", "SSE4.2"))
 
 
 def print_environment() -> None:
@@ -159,27 +192,41 @@ def time_interleaved(
     }
 
 
-PANDA_TAIL = "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
+ROBOTS = "cmeel.prefix/share/example-robot-data/robots"
+PANDA_TAIL = f"{ROBOTS}/panda_description/urdf/panda.urdf"
+UR5_TAIL = f"{ROBOTS}/ur_description/urdf/ur5_robot.urdf"
 
 
-def panda_urdf() -> str:
-    """The Franka Panda URDF: ``$JAXKIN_PANDA_URDF``, else example-robot-data's (no download).
+def robot_file(tail: str, variable: str) -> str:
+    """A robot file: ``$variable`` if set, else example-robot-data's copy (no download).
 
     The variable serves machines without example-robot-data (the GPU machine, where a copy
     of the file travels with the working tree).
     """
-    path = os.environ.get("JAXKIN_PANDA_URDF")
+    path = os.environ.get(variable)
     if path:
         if not os.path.isfile(path):
-            raise SystemExit(f"JAXKIN_PANDA_URDF={path!r}: no such file")
+            raise SystemExit(f"{variable}={path!r}: no such file")
         return path
     for root in {sysconfig.get_paths()["purelib"], *sys.path}:
-        hits = glob.glob(os.path.join(root, PANDA_TAIL))
+        hits = glob.glob(os.path.join(root, tail))
         if hits:
             return hits[0]
     raise SystemExit(
-        "no Panda URDF: pip install example-robot-data, or set JAXKIN_PANDA_URDF to its path"
+        f"no {os.path.basename(tail)}: pip install example-robot-data, or set {variable} to "
+        "its path"
     )
+
+
+def panda_urdf() -> str:
+    """The Franka Panda URDF: ``$JAXKIN_PANDA_URDF``, else example-robot-data's."""
+    return robot_file(PANDA_TAIL, "JAXKIN_PANDA_URDF")
+
+
+def ur5_urdf() -> str:
+    """The Universal Robots UR5 URDF (6 revolute joints): ``$JAXKIN_UR5_URDF``, else
+    example-robot-data's (it ships the UR3, UR5 and UR10, not the e-series)."""
+    return robot_file(UR5_TAIL, "JAXKIN_UR5_URDF")
 
 
 def _size(text: str) -> int:

@@ -38,6 +38,7 @@ and guesses, the random retries, the `PseudoInverseIK` object), not the one-time
 import argparse
 import glob
 import os
+import re
 import sys
 import time
 import xml.etree.ElementTree as ET
@@ -278,7 +279,9 @@ def run_ptk(prob, ref_T0, opts):
     dtype = getattr(torch, opts.ptk_dtype)
     dev = torch.device(opts.ptk_device)
     urdf, ee = str(prob["urdf"]), str(prob["ee"])
-    chain = pk.build_serial_chain_from_urdf(open(urdf).read(), ee).to(dtype=dtype, device=dev)
+    # lxml refuses str input that declares an encoding (the UR URDFs do): drop the declaration
+    text = re.sub(r"^\ufeff?\s*<\?xml[^>]*\?>", "", open(urdf, encoding="utf-8").read())
+    chain = pk.build_serial_chain_from_urdf(text, ee).to(dtype=dtype, device=dev)
     T0 = chain.forward_kinematics(torch.as_tensor(prob["q0"], dtype=dtype, device=dev))
     if not check_fk("ptk", T0.get_matrix().cpu().numpy().astype(np.float64), ref_T0):
         return None
