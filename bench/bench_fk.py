@@ -39,6 +39,7 @@ from _common import (  # noqa: E402
     apply_unroll_option,
     arg_parser,
     compile_jit,
+    environment,
     fmt_rate,
     fmt_seconds,
     panda_urdf,
@@ -160,6 +161,14 @@ def section_planar(args):
         [ratio_row("jk.fk (jit)", t["jk.fk (jit)"], ref, compile_s), ratio_row("NumPy", ref, ref)],
         title=f"planar 10R, all {n + 1} frames, batch {batch:.0e}, float32 "
         f"(max |jaxkin - NumPy| = {err:.1e}); goal >= 3x NumPy",
+    )
+    env = environment()
+    print(
+        f"planar 10R fk at batch {batch:.0e}: {ref.best_s / t['jk.fk (jit)'].best_s:.2f}x the "
+        f"NumPy closed form (best {fmt_seconds(t['jk.fk (jit)'].best_s)} against "
+        f"{fmt_seconds(ref.best_s)}, same process, calls in turn; goal >= 3x) on "
+        f"{env['processor']}, {env['cpus']} cpus, load {env.get('load average', '?')}\n",
+        flush=True,
     )
 
 

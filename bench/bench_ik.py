@@ -566,6 +566,11 @@ def parse_args(argv=None):
     )
     parser.add_argument("--no-planar", action="store_true", help="skip the planar table")
     parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smoke run: --n 100 --runs 1 --first-calls 1 --tuned= --sizes 1000",
+    )
+    parser.add_argument(
         "--plan", choices=("cpu", "accelerator"), help="experiment: force jaxkin's IK plan"
     )
     parser.add_argument("--wide", type=int, help="experiment: the accelerator plan's slots")
@@ -580,6 +585,8 @@ def parse_args(argv=None):
     parser.add_argument("--block", type=int, help="experiment: items per fused-kernel program")
     parser.add_argument("--warps", type=int, help="experiment: warps per fused-kernel program")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.n, args.runs, args.first_calls, args.tuned, args.sizes = "100", 1, 1, "", [1000]
     args.ptk_retries = [int(r) for r in args.ptk_retries.split(",")]
     args.robots = [r.strip() for r in args.robots.split(",") if r.strip()]
     unknown = set(args.robots) - set(ROBOTS)

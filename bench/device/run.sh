@@ -18,7 +18,10 @@ fi
 export JAXKIN_PANDA_URDF=$PWD/.gpu/panda.urdf PYTHONUNBUFFERED=1
 cd bench
 PEER="--peers ptk --ptk-device cuda --ptk-dtype float32 --ptk-retries 10,32 --peers-python python3"
-IK="python3 bench_ik.py --no-planar --runs 5"
+# the Panda only (no UR5 file travels), no first-call processes, no default tuned rows: each
+# row compiles the fused kernel (about a minute); --restarts/--max-iters add one tuned row
+# beside the headline (the default call, restarts=32)
+IK="python3 bench_ik.py --no-planar --runs 5 --robots panda --first-calls 0 --tuned="
 
 run() {  # run NAME COMMAND...: one experiment, its output kept, a time limit of its own
     local name=$1
