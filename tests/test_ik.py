@@ -245,12 +245,13 @@ def test_bad_input_non_numeric(kwargs, name):
         jk.ik(ARM2, [1.0, 0.5], **kwargs)
 
 
-# the most iterations a target may take, (max_iters + 1) * (restarts + 1), is 2**30: the
+# the most iterations a target may take, (max_iters + 1) * (restarts + 2) (its seeds and
+# the polish of the best), is 2**30: the
 # solver's counters are int32 (2**30 with restarts used to stop after 4 iterations,
 # 2**31 - 1 after 0; 2**31 was a raw OverflowError)
 @pytest.mark.parametrize(
     "max_iters, restarts, most",
-    [(2**30, 4, 2**30 // 5 - 1), (2**31 - 1, 0, 2**30 - 1), (2**31, 0, 2**30 - 1)],
+    [(2**30, 4, 2**30 // 6 - 1), (2**31 - 1, 0, 2**29 - 1), (2**31, 0, 2**29 - 1)],
 )
 def test_max_iters_beyond_int32_is_refused(max_iters, restarts, most):
     with pytest.raises(jk.JaxkinError, match=rf"^max_iters: expected at most {most} "):
@@ -266,7 +267,7 @@ def test_largest_max_iters_runs():
     # at the largest budget the solve is that of a small max_iters (both stop at
     # convergence long before): the budget did not wrap around
     target, q0 = np_fk([1, 1], [0.4, 1.2])[:2], [0.0, 0.3]
-    one = jk.ik(ARM2_PI, target, q0, restarts=4, max_iters=2**30 // 5 - 1)
+    one = jk.ik(ARM2_PI, target, q0, restarts=4, max_iters=2**30 // 6 - 1)
     ref = jk.ik(ARM2_PI, target, q0, restarts=4, max_iters=100)
     assert bool(one.success) and 2 <= int(one.iterations) <= 100
     assert_same_result(one, ref, atol=0)
@@ -655,8 +656,9 @@ def test_restarts_succeed(many):
     gap = dist[far] - (np.linalg.norm(target[far], axis=-1) - 2)
     assert np.all(gap >= -1e-9)
     assert np.mean(gap <= 1e-8) >= 0.9
-    # the budget: max_iters (100) steps per seed, 5 seeds (loading a seed may count too)
-    assert np.all(np.asarray(res.iterations) <= 101 * 5)
+    # the budget: max_iters (100) steps per attempt, 5 seeds and the polish of the best
+    # (loading an attempt may count too)
+    assert np.all(np.asarray(res.iterations) <= 101 * 6)
 
 
 def test_restarts_succeed_on_unlimited_joints(many):
@@ -712,7 +714,8 @@ def test_keys(many):
     assert np.max(np.abs(np.asarray(a.q) - np.asarray(c.q))) > 1e-3
     for r in (a, c):
         assert np.all(in_limits(ARM2_PI, r.q))
-        assert np.all(np.asarray(r.iterations) <= 2 * 5)
+        # five seeds and the polish of the best (`jaxkin._ik.queue`), two evaluations each
+        assert np.all(np.asarray(r.iterations) <= 2 * 6)
 
 
 # -- every seed gets its max_iters ------------------------------------------------------------

@@ -19,9 +19,10 @@ from .seeds import default_q0
 from .solve import Options, solve_batch
 
 METHODS = ("lm", "gd")
-#: the most iterations one target may be given, (max_iters + 1) * (restarts + 1): the
-#: solver counts them in int32, and the accelerator plan's side-by-side seeds (filled up
-#: to a whole number per item) may run up to twice as many in all
+#: the most iterations one target may be given, (max_iters + 1) * (restarts + 2) (its
+#: seeds and the polish of the best one, `jaxkin._ik.queue`): the solver counts them in
+#: int32, and the accelerator plan's side-by-side seeds (filled up to a whole number per
+#: item) may run up to twice as many in all
 MAX_BUDGET = 2**30
 
 
@@ -97,9 +98,9 @@ def _is_uint32(dtype) -> bool:
 
 def _parse_max_iters(max_iters, method, restarts):
     """max_iters (default by `method`), within the budget `MAX_BUDGET` with `restarts`."""
-    most = MAX_BUDGET // (restarts + 1) - 1
+    most = MAX_BUDGET // (restarts + 2) - 1
     if most < 1:
-        raise JaxkinError(f"restarts: expected at most {MAX_BUDGET // 2 - 1}, got {restarts}")
+        raise JaxkinError(f"restarts: expected at most {MAX_BUDGET // 2 - 2}, got {restarts}")
     if max_iters is None:
         max_iters = 100 if method == "lm" else 2000
     else:
@@ -107,7 +108,7 @@ def _parse_max_iters(max_iters, method, restarts):
     if max_iters > most:
         raise JaxkinError(
             f"max_iters: expected at most {most} with restarts={restarts} (a target's "
-            f"(max_iters + 1) * (restarts + 1) iterations must not exceed 2**30), got {max_iters}"
+            f"(max_iters + 1) * (restarts + 2) iterations must not exceed 2**30), got {max_iters}"
         )
     return max_iters
 

@@ -43,6 +43,10 @@ class Settings:
             a CPU, for the tests) or "xla" (the work queue); None: fused where it
             applies (LM on a spatial chain on one CUDA GPU of capability >= 8.0).
         block, warps: items per fused kernel program and its warps.
+        progress: the XLA queue's LM gives up an attempt whose cost stops falling fast
+            (`jaxkin._ik.lm.slow`) and, where no seed converges, polishes the best one to
+            the end; False: every attempt runs to its end (`lm.stalled` or max_iters), as
+            the fused kernel's seeds do.
     """
 
     plan: str | None = None
@@ -51,12 +55,15 @@ class Settings:
     kernel: str | None = None
     block: int = 128
     warps: int = 4
+    progress: bool = True
 
     def __post_init__(self):
         for name, allowed in (("plan", PLANS), ("held_by", HELD_BY), ("kernel", KERNELS)):
             value = getattr(self, name)
             if value is not None and value not in allowed:
                 raise JaxkinError(f"{name}: expected one of {allowed} or None, got {value!r}")
+        if not isinstance(self.progress, bool):
+            raise JaxkinError(f"progress: expected True or False, got {self.progress!r}")
         for name in ("wide", "block", "warps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

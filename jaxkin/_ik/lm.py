@@ -25,6 +25,10 @@ LAM_DOWN, LAM_UP, LAM_MIN = 0.3, 4.0, 1e-9
 LAM_STUCK = 1e10
 #: an accepted step that lowers the cost |e|^2 by less than this fraction ends the attempt
 FLAT = 1e-12
+#: the progress test: every WINDOW iterations an attempt's cost must have fallen below
+#: RATIO times its cost WINDOW iterations before, or the attempt ends (a fresh seed
+#: converges sooner than an attempt crawling towards a local minimum or along a limit)
+WINDOW, RATIO = 3, 0.5
 
 
 def step(jac, e, lam, eps):
@@ -66,7 +70,14 @@ def damping(lam, better, fresh):
     return jnp.where(fresh, LAM_START, jnp.where(better, lowered, lam * LAM_UP))
 
 
-def stalled(lam, better, h, h_try):
+def stalled(lam, better, h, h_try, flat=FLAT):
     """Whether an attempt ends after a trial step (its damping `lam` already updated):
-    no damping lowers the cost, or the accepted step made no significant progress."""
-    return (lam > LAM_STUCK) | (better & (jnp.abs(h - h_try) <= FLAT * h))
+    no damping lowers the cost, or the accepted step lowered it by `flat` h or less."""
+    return (lam > LAM_STUCK) | (better & (jnp.abs(h - h_try) <= flat * h))
+
+
+def slow(it_seed, h, mark):
+    """The progress test after an attempt's `it_seed`-th iteration (its cost now `h`, its
+    cost at the last check `mark`): (whether the attempt ends, the new mark)."""
+    check = it_seed % WINDOW == 0
+    return check & ~(h < RATIO * mark), jnp.where(check, h, mark)  # NaN h: slow

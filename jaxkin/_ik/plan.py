@@ -4,11 +4,14 @@ from __future__ import annotations
 
 
 def lane_count(size: int) -> int:
-    """Slots of the work queue on a CPU: an eighth of the batch, at least 256 (or the batch).
+    """Slots of the work queue on a CPU: an eighth of the batch, at least 384 (or the batch).
 
-    Fewer slots waste less work on the tail but run more, shorter loop iterations.
+    More slots run fewer, longer loop iterations. A loop iteration of the Panda's solver
+    cost ~0.2 ms plus ~0.9 us per slot on a 2-core Xeon (1000 targets, restarts=32: 276,
+    161, 117 iterations and 92, 72, 63 ms at 128, 256, 384 slots); the slots that would
+    idle at the end run the last targets' seeds side by side (`jaxkin._ik.queue`).
     """
-    return min(size, max(256, -(-size // 8)))
+    return min(size, max(384, -(-size // 8)))
 
 
 def plan(settings, size: int, n_seeds: int, batch: int | None = None) -> tuple[int, int]:

@@ -1,13 +1,16 @@
 """The XLA work queue: a batch of IK problems solved in lockstep slots.
 
-A number of slots (`jaxkin._ik.plan`) iterate in lockstep, each on one target; a slot
-moves on to the target's next random seed when an attempt stalls, and to the next target
-when its target is done (solved, or out of seeds), so restarts cost only the targets
-that need them and a batch costs about its total work. The damping schedule and the
-end of an attempt come from `jaxkin._ik.lm`, whose step this module takes in array form
-((B, m, n) broadcast products: the per-entry form of `lm.step` on (B,) columns ran the
-Panda's IK 2x slower on a CPU, 231-414 ms against 115-125 ms for 1000 targets);
-gradient descent (the course's method) is here.
+A number of slots (`jaxkin._ik.plan`) iterate in lockstep, each on one attempt (a target
+and one of its seeds). A slot moves on to the target's next seed when an attempt ends
+without converging, to the next target when its target is done, and, once no target is
+left to start, to half of the untried seeds of a busy slot: restarts cost only the targets
+that need them, the hardest targets run their seeds side by side at the end, and a batch
+costs about its total work. LM gives up an attempt whose cost stops falling fast
+(`jaxkin._ik.lm.slow`) and polishes the best iterate of a target that no seed solves.
+The damping schedule and the end of an attempt come from `jaxkin._ik.lm`, whose step
+this module takes in array form ((B, m, n) broadcast products: the per-entry form of
+`lm.step` on (B,) columns ran the Panda's IK 2x slower on a CPU, 231-414 ms against
+115-125 ms for 1000 targets); gradient descent (the course's method) is here.
 """
 
 from __future__ import annotations
@@ -24,11 +27,11 @@ from .residual import residual
 def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
     """The work queue over items: target (B, ...), seeds (B, S, n) tried in turn.
 
-    Returns (q (B, n), e (B, m), iterations (B,)) as `jaxkin._ik.solve.solve`.
+    Returns (q (B, n), iterations (B,)); the residuals at q are left to the caller (one
+    evaluation of the whole batch, which rounds alike whatever the chunks).
     """
     dt = seeds.dtype
     lo, hi = chain.limits[:, 0].astype(dt), chain.limits[:, 1].astype(dt)
-    last_seed = seeds.shape[1] - 1
     q0 = seeds[:, 0]
     project = (lambda q: jnp.clip(q, lo, hi)) if opts.limits else (lambda q: q)
     eps = jnp.finfo(dt).eps
@@ -78,55 +81,124 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         grad = -2.0 * _jt_e(jac, e)
         return -(step if opts.fixed_step else s["lam"])[..., None] * grad
 
-    def attempt_over(s):
-        return s["stuck"] | (s["it_seed"] >= max_iters)
-
-    # A work queue: `lanes` slots iterate in lockstep; a slot whose target is finished
-    # (converged, or out of seeds) writes its answer and takes the next target. A
-    # batch then costs about its total work, not lanes x the slowest element's work.
-    size = q0.shape[0]
-    # every seed gets max_iters steps; moving on to a seed costs one evaluation more
-    budget = (max_iters + 1) * (last_seed + 1)
+    # A work queue: `lanes` slots iterate in lockstep, each on one attempt (a target and
+    # one of its seeds). A slot whose attempt ends takes the next seed of its sequence,
+    # else the next target, else (the queue drained) half of the untried seeds of a busy
+    # slot's sequence, so the last, hardest targets run their seeds side by side on the
+    # slots that would idle. A batch then costs about its total work / lanes iterations.
+    # Whatever the order the seeds run in, a target's answer is its lowest-numbered seed
+    # that converged (else the best iterate of all its seeds, the lowest seed on ties),
+    # known once every seed below it has ended: the answers do not depend on the slots.
+    # With the progress test (LM), an attempt is given up once its cost stops falling
+    # fast; a target that none of its seeds solves then gets one attempt more, number
+    # `polish` = S, started from the best iterate of them all once they have all ended,
+    # and run to its end (`lm.stalled` or max_iters): an unreachable target still comes
+    # back with the closest configuration.
+    size, n_seeds = seeds.shape[:2]
+    progress = opts.method == "lm" and opts.settings.progress
+    polish = n_seeds if progress else n_seeds + 1  # beyond every attempt without it
+    attempts = n_seeds + progress
+    none = attempts  # `win` of a target no attempt has solved yet
+    e_shape, jac_shape, _ = jax.eval_shape(evaluate, q0[:lanes], target[:lanes])
+    m = e_shape.shape[-1]
+    zeros = jnp.zeros(lanes, jnp.int32)
+    inf = jnp.full(lanes, jnp.inf, dt)
     # the slots start empty and load their first targets in the loop's first iteration,
     # so the kernel appears once in the compiled program, not twice
-    e_shape, jac_shape, _ = jax.eval_shape(evaluate, q0[:lanes], target[:lanes])
-    zeros = jnp.zeros(lanes, jnp.int32)
     state = dict(
-        idx=jnp.arange(lanes), q=q0[:lanes], e=jnp.zeros(e_shape.shape, dt),
-        jac=jnp.zeros(jac_shape.shape, dt), h=jnp.full(lanes, jnp.inf, dt),
-        lam=jnp.ones(lanes, dt), stuck=jnp.zeros(lanes, bool), it=zeros, it_seed=zeros,
-        seed=zeros, best_q=q0[:lanes], best_h=jnp.full(lanes, jnp.inf, dt),
-        best_e=jnp.zeros(e_shape.shape, dt), next=jnp.int32(lanes),
-        load=jnp.ones(lanes, bool), out_q=jnp.zeros_like(q0),
-        out_e=jnp.zeros((size,) + e_shape.shape[1:], dt), out_it=jnp.zeros(size, jnp.int32),
+        # per slot: the target, its seed k, the stride of its seed sequence (k, k + d, ...)
+        idx=jnp.full(lanes, size, jnp.int32), k=zeros, d=zeros + 1, load=jnp.ones(lanes, bool),
+        q=q0[:lanes], e=jnp.zeros((lanes, m), dt), jac=jnp.zeros(jac_shape.shape, dt), h=inf,
+        lam=jnp.ones(lanes, dt), mark=inf, stuck=jnp.zeros(lanes, bool), it_seed=zeros,
+        best_q=q0[:lanes], best_h=inf, next=jnp.int32(0),
+        # per target: the lowest attempt that converged and its answer; the best iterate of
+        # those that did not (its cost, attempt, q); each attempt's iterations (-1: running)
+        win=jnp.full(size, none, jnp.int32), win_q=jnp.zeros_like(q0),
+        fail_h=jnp.full(size, jnp.inf, dt), fail_k=jnp.full(size, none, jnp.int32),
+        fail_q=jnp.zeros_like(q0), its=jnp.full((size, attempts), -1, jnp.int32),
+        # per target: the lowest seed of those that ended last (the polish's starter)
+        starter=jnp.full(size, none, jnp.int32),
     )  # fmt: skip
-
-    def finished(s):
-        last = (s["seed"] >= last_seed) & attempt_over(s)
-        done = converged(s["e"]) | last | (s["it"] >= budget)
-        return (s["idx"] < size) & ~s["load"] & done
+    seed_ids = jnp.arange(attempts, dtype=jnp.int32)
+    slot_ids = jnp.arange(lanes, dtype=jnp.int32)
 
     def body(s):
-        # 1. slots whose target is finished store the answer and take the next target
-        fin = finished(s)
-        ok = converged(s["e"])
-        slot = jnp.where(fin, s["idx"], size)  # out of range: dropped
-        out_q = s["out_q"].at[slot].set(where(ok, s["q"], s["best_q"]), mode="drop")
-        out_e = s["out_e"].at[slot].set(where(ok, s["e"], s["best_e"]), mode="drop")
-        out_it = s["out_it"].at[slot].set(s["it"], mode="drop")
-        nxt = s["next"] + jnp.cumsum(fin) - 1
-        idx = jnp.where(fin, jnp.minimum(nxt, size), s["idx"])
-        refill = (fin & (idx < size)) | s["load"]  # a new target in the slot
-        # 2. slots whose attempt stalled move on to their next seed
-        reseed = ~fin & attempt_over(s) & (s["seed"] < last_seed)
-        seed = jnp.where(refill, 0, jnp.where(reseed, s["seed"] + 1, s["seed"]))
-        fresh = refill | reseed
+        idx, k, d = s["idx"], s["k"], s["d"]
+        active = (idx < size) & ~s["load"]
         safe = jnp.minimum(idx, size - 1)
-        tgt = target[safe]
-        q_new = seeds[safe, seed]
-        # 3. everyone else takes a step; one evaluation serves both cases
-        q_try = project(jnp.where(fresh[:, None], q_new, s["q"] + propose(s)))
-        e_try, jac_try, h_try = evaluate(q_try, tgt)
+        # 1. attempts that end: converged, given up, or made moot by a lower seed's answer
+        ok = active & converged(s["e"])
+        moot = active & (k > s["win"][safe])
+        ended = active & (ok | s["stuck"] | (s["it_seed"] >= max_iters) | moot)
+        solved = ok & ~moot
+        failed = ended & ~ok & ~moot
+        drop = lambda mask: jnp.where(mask, idx, size)  # noqa: E731  (out of range: dropped)
+        # a seed's iterations: its steps, and the evaluation that started it (not counted
+        # for a target's first seed)
+        its = s["its"].at[drop(ended), k].set(s["it_seed"] + (k > 0), mode="drop")
+        win = s["win"].at[drop(solved)].min(k, mode="drop")
+        first = solved & (win[safe] == k)
+        win_q = s["win_q"].at[drop(first)].set(s["q"], mode="drop")
+        # the best iterate of the failed seeds: least cost, then lowest seed
+        key = jnp.where(jnp.isnan(s["best_h"]), jnp.inf, s["best_h"])
+        before = s["fail_h"][safe]
+        fail_h = s["fail_h"].at[drop(failed)].min(key, mode="drop")
+        now = fail_h[safe]
+        fail_k = s["fail_k"].at[drop(failed & (now < before))].set(none, mode="drop")
+        tie = failed & (key == now)
+        fail_k = fail_k.at[drop(tie)].min(k, mode="drop")
+        best = tie & (fail_k[safe] == k)
+        fail_q = s["fail_q"].at[drop(best)].set(s["best_q"], mode="drop")
+        # a target is done when every attempt below its answer (all, without one) has
+        # ended; it needs its polish when its seeds have all ended and none converged
+        w = win[safe]
+        row = its[safe] >= 0
+        done = jnp.all(row | (seed_ids >= w[:, None]), 1)
+        starter = s["starter"]
+        if progress:
+            seeds_ended = jnp.all(row | (seed_ids >= n_seeds), 1)
+            due = ended & (k < polish) & seeds_ended & (w == none)
+            starter = starter.at[drop(due)].min(k, mode="drop")
+            due = due & (starter[safe] == k)  # one slot per target starts it
+        else:
+            due = jnp.zeros_like(ended)
+        # 2. free slots: the polish, else the next seed of their sequence, else a new
+        # target, else a steal
+        free = s["load"] | ~active | ended
+        own = free & active & ~done & (k + d < jnp.minimum(w, polish))
+        k = jnp.where(due, polish, k)
+        own = own | due
+        need = free & ~own
+        rank = jnp.cumsum(need, dtype=jnp.int32) - 1
+        fresh_target = need & (s["next"] + rank < size)
+        taken = jnp.sum(fresh_target, dtype=jnp.int32)
+        idx = jnp.where(fresh_target, s["next"] + rank, idx)
+        k = jnp.where(own & ~due, k + d, jnp.where(fresh_target, 0, k))
+        d = jnp.where(fresh_target, 1, d)
+        # the slots holding an attempt whose sequence has seeds left below its target's
+        # answer give every other one of them to a thief
+        holding = ~need | fresh_target
+        w = win[jnp.minimum(idx, size - 1)]
+        victim = holding & (k + d < jnp.minimum(w, polish))
+        vrank = jnp.cumsum(victim, dtype=jnp.int32) - 1
+        thief = need & ~fresh_target
+        trank = jnp.cumsum(thief, dtype=jnp.int32) - 1
+        victims = jnp.full(lanes, lanes, jnp.int32).at[jnp.where(victim, vrank, lanes)]
+        victims = victims.set(slot_ids, mode="drop")
+        robbed = thief & (trank < jnp.sum(victim, dtype=jnp.int32))
+        v = victims[jnp.where(robbed, trank, 0)]
+        idx = jnp.where(robbed, idx[v], jnp.where(thief, size, idx))
+        k = jnp.where(robbed, k[v] + d[v], k)
+        split = victim & (vrank < jnp.sum(thief, dtype=jnp.int32))
+        d = jnp.where(robbed, 2 * d[v], jnp.where(split, 2 * d, d))
+        fresh = own | fresh_target | robbed
+        # 3. fresh attempts evaluate their seed, everyone else takes a step
+        safe = jnp.minimum(idx, size - 1)
+        start = seeds[safe, jnp.minimum(k, n_seeds - 1)]
+        if progress:
+            start = where(k == polish, fail_q[safe], start)
+        q_try = project(jnp.where(fresh[:, None], start, s["q"] + propose(s)))
+        e_try, jac_try, h_try = evaluate(q_try, target[safe])
         if opts.fixed_step:
             better = jnp.isfinite(h_try)  # the course's loop takes every step
         else:
@@ -134,7 +206,9 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         accept = fresh | better
         if opts.method == "lm":
             lam = lm.damping(s["lam"], better, fresh)
-            stuck = lm.stalled(lam, better, s["h"], h_try)
+            # the polish runs until no step lowers the cost at all
+            flat = jnp.where(k == polish, 0.0, lm.FLAT).astype(dt)
+            stuck = lm.stalled(lam, better, s["h"], h_try, flat)
         else:
             # Barzilai-Borwein step sizes (s's / s'y), halved after a step that fails to
             # lower the cost: plain gradient steps that adapt to ill-conditioning
@@ -151,36 +225,29 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         q = where(accept, q_try, s["q"])
         e = where(accept, e_try, s["e"])
         h = jnp.where(accept, h_try, s["h"])
-        best_h = jnp.where(refill, jnp.inf, s["best_h"])
-        improved = h < best_h  # False for NaN
+        it_seed = jnp.where(fresh, 0, s["it_seed"] + 1)
+        mark = s["mark"]
+        if progress:
+            crawl, mark = lm.slow(it_seed, h, mark)
+            stuck = stuck | (crawl & (k < polish))
+        improved = fresh | (h < s["best_h"])  # False for NaN
         return dict(
-            idx=idx,
-            q=q,
-            e=e,
-            jac=where(accept, jac_try, s["jac"]),
-            h=h,
-            lam=jnp.where(fresh, first_lam(jac_try), lam),
-            stuck=~fresh & stuck,
-            # loading a new target is not one of its iterations (nor is it for the
-            # targets loaded before the loop), so results do not depend on the slot
-            it=jnp.where(refill, 0, s["it"] + 1),
-            it_seed=jnp.where(fresh, 0, s["it_seed"] + 1),
-            seed=seed,
-            best_q=where(improved, q, where(refill, q, s["best_q"])),
-            best_h=jnp.where(improved, h, best_h),
-            best_e=where(improved, e, where(refill, e, s["best_e"])),
-            next=s["next"] + jnp.sum(fin, dtype=jnp.int32),
-            load=jnp.zeros_like(s["load"]),
-            out_q=out_q,
-            out_e=out_e,
-            out_it=out_it,
-        )
+            idx=idx, k=k, d=d, load=jnp.zeros_like(s["load"]), q=q, e=e,
+            jac=where(accept, jac_try, s["jac"]), h=h,
+            lam=jnp.where(fresh, first_lam(jac_try), lam), mark=jnp.where(fresh, h, mark),
+            stuck=~fresh & stuck, it_seed=it_seed, best_q=where(improved, q, s["best_q"]),
+            best_h=jnp.where(improved, h, s["best_h"]), next=s["next"] + taken, win=win,
+            win_q=win_q, fail_h=fail_h, fail_k=fail_k, fail_q=fail_q, its=its, starter=starter,
+        )  # fmt: skip
 
     def busy(s):
-        return jnp.any(s["idx"] < size)
+        return jnp.any(s["load"] | (s["idx"] < size))
 
     s = jax.lax.while_loop(busy, body, state)
-    return s["out_q"], s["out_e"], s["out_it"]
+    solved = s["win"] < none
+    last = jnp.where(solved, s["win"], none - 1)
+    its = jnp.sum(jnp.where(seed_ids <= last[:, None], s["its"], 0), 1)
+    return where(solved, s["win_q"], s["fail_q"]), its
 
 
 # Batched products of tiny matrices as broadcast products and short sums: XLA's CPU

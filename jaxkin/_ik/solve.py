@@ -22,7 +22,7 @@ from .config import Settings
 from .grad import implicit_solution
 from .plan import plan
 from .queue import queue
-from .residual import ERRORS, split_errors, within
+from .residual import ERRORS, residual, split_errors, within
 from .seeds import seed_box
 
 
@@ -43,7 +43,7 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
     """Solve a flat batch: target (B, ...), q0 (B, n), keys (B,), a chunk of the `batch`
     targets of one call (static; the plan's seeds side by side depend on it).
 
-    Returns (q (B, n), e (B, m) the residuals at q, iterations (B,)).
+    Returns (q (B, n), iterations (B,)).
     """
     n = chain.dof
     dt = q0.dtype
@@ -69,22 +69,23 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
         seeds = jnp.concatenate([seeds, fill], 1).reshape(size, per, groups, n)
         seeds = seeds.transpose(0, 2, 1, 3).reshape(size * groups, per, n)
         target = jnp.repeat(target, groups, 0)
-    q, e, its = queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step)
+    q, its = queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step)
     if groups == 1:
-        return q, e, its
+        return q, its
+    e = residual(chain, opts.kind, target, q)[0].astype(dt)
     q, e, its = (x.reshape((size, groups) + x.shape[1:]) for x in (q, e, its))
     return pick(chain, opts, q, e, its, tol_pos, tol_rot)
 
 
 def pick(chain, opts, q, e, its, tol_pos, tol_rot):
     """Per target, the first attempt that converged, else the one of least cost:
-    q (B, G, n), e (B, G, m), its (B, G) -> (q (B, n), e (B, m), its (B,))."""
+    q (B, G, n), e (B, G, m), its (B, G) -> (q (B, n), its (B,))."""
     size = q.shape[0]
     ok = within(chain, *split_errors(chain, opts.kind, e), tol_pos, tol_rot)
     cost = jnp.where(ok, -1.0, dot_short(e, e))
     best = jnp.argmin(jnp.where(jnp.isnan(cost), jnp.inf, cost), 1)
     pick = lambda x: jnp.take_along_axis(x, best.reshape((size, 1) + (1,) * (x.ndim - 2)), 1)[:, 0]  # noqa: E731
-    return pick(q), pick(e), jnp.sum(its, 1)
+    return pick(q), jnp.sum(its, 1)
 
 
 @partial(jax.jit, static_argnames=("opts", "chunk_size"))
@@ -96,10 +97,14 @@ def solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step
     """
     # the loop is never differentiated: derivatives come from the optimality condition
     sg = jax.lax.stop_gradient
-    q, e, its = _solve_chunks(
+    q, its = _solve_chunks(
         opts, sg(chain), sg(target), sg(q0), keys, sg(tol_pos), sg(tol_rot), max_iters,
         sg(step), chunk_size,
     )  # fmt: skip
+    # the residuals at the answers, of the whole batch at once: the same rounding whatever
+    # the chunks (inside the solver's loop, XLA may split a computation into kernels that
+    # round apart)
+    e = ERRORS[opts.kind](sg(chain), sg(target), q).astype(q.dtype)
     converged = within(chain, *split_errors(chain, opts.kind, e), tol_pos, tol_rot)
     q, e = implicit_solution(ERRORS[opts.kind], opts.limits, chain, target, q, e, converged)
     pos, rot = split_errors(chain, opts.kind, e, safe=True)
