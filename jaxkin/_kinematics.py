@@ -153,31 +153,49 @@ def jacobians(chain, q, *, method="analytic", eps=None):
     return _jacobians(chain, q, method, eps)
 
 
-def jacobian(chain, q, *, frame=-1, method="analytic", eps=None):
-    """The Jacobian of one frame (default the end effector): (..., 3, n) or (..., 6, n)."""
+def jacobian(chain, q, *, frame=None, method="analytic", eps=None):
+    """The Jacobian of one frame: (..., 3, n) planar, (..., 6, n) spatial.
+
+    `frame`: a frame index (negative counts from the end); None (the default): the end
+    effector, or for a tree every end effector, (..., k, 6, n), with zero columns for
+    the joints off an end effector's path.
+    """
     check_chain(chain)
-    i = v.frame_index(chain, frame)
+    if frame is None and chain.ee_shape:
+        k = int(np.prod(chain.ee_shape))
+        return jacobians(chain, q, method=method, eps=eps)[..., chain.frame_count - k :, :, :]
+    i = v.frame_index(chain, -1 if frame is None else frame)
     return jacobians(chain, q, method=method, eps=eps)[..., i, :, :]
 
 
-def joint_torques(chain, q, wrench, *, frame=-1, method="analytic"):
+def joint_torques(chain, q, wrench, *, frame=None, method="analytic"):
     """Joint torques that balance a wrench applied at a frame: tau = J^T w.
 
     **Arguments:**
 
     - `chain`, `q`: as for `fk`; `q` is (..., n).
     - `wrench`: planar (..., 2) force (fx, fy) or (..., 3) (fx, fy, mz); spatial (..., 3)
-      force or (..., 6) (fx, fy, fz, mx, my, mz), in the base frame, N and N m.
-    - `frame`: where the wrench acts (default the end effector); `method` as in `jacobians`.
+      force or (..., 6) (fx, fy, fz, mx, my, mz), in the base frame, N and N m. For a
+      tree with the default `frame`, one per end effector: (..., k, 3) or (..., k, 6).
+    - `frame`: where the wrench acts (default the end effector, or a tree's end
+      effectors, tau = sum_i J_i^T w_i); `method` as in `jacobians`.
 
     **Returns:** (..., n) joint torques (N m for R joints, N for P joints).
     """
     check_chain(chain)
     w = v.as_float(wrench, "wrench")
     v.check_last_dim(w, "wrench", chain.wrench_sizes, "(force, or force and moment)")
+    ee = chain.ee_shape if frame is None else ()
+    if w.shape[w.ndim - 1 - len(ee) : -1] != ee:
+        sizes = " or ".join(f"(..., {', '.join(map(str, ee + (s,)))})" for s in chain.wrench_sizes)
+        raise JaxkinError(
+            f"wrench: expected shape {sizes}, one wrench per end effector, got shape "
+            f"{tuple(w.shape)}"
+        )
     q = v.joint_config(chain, q)
+    lead = w.shape[: w.ndim - 1 - len(ee)]
     try:
-        jnp.broadcast_shapes(q.shape[:-1], w.shape[:-1])
+        jnp.broadcast_shapes(q.shape[:-1], lead)
     except ValueError:
         raise JaxkinError(
             f"wrench: expected leading (batch) axes that broadcast against q's "
@@ -185,4 +203,6 @@ def joint_torques(chain, q, wrench, *, frame=-1, method="analytic"):
         ) from None
     jac = jacobian(chain, q, frame=frame, method=method)
     rows = jac[..., : w.shape[-1], :]
-    return jnp.einsum("...kn,...k->...n", rows, w.astype(rows.dtype))
+    rows = rows.reshape(q.shape[:-1] + (-1,) + rows.shape[-2:])  # (..., K, m, n)
+    w = w.astype(rows.dtype).reshape(lead + (-1, w.shape[-1]))  # (..., K, m)
+    return jnp.einsum("...kmn,...km->...n", rows, w)

@@ -129,10 +129,10 @@ def joint_config(chain, q, name: str = "q"):
 
 
 def frame_index(chain, frame, name: str = "frame") -> int:
-    """A frame index in [0, n] (negative counts from the end effector)."""
+    """A frame index in [0, F) (negative counts from the end; F = n+1 for a serial chain)."""
     if isinstance(frame, bool) or not isinstance(frame, int | np.integer):
         raise JaxkinError(f"{name}: expected an int frame index, got {describe(frame)}")
-    n1 = chain.dof + 1
+    n1 = chain.frame_count
     if not -n1 <= frame < n1:
         raise JaxkinError(
             f"{name}: expected an index in [{-n1}, {n1 - 1}] ({n1} frames), got {frame}"

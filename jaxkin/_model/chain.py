@@ -37,6 +37,12 @@ class Chain:
         return len(self.joints)
 
     @property
+    def frame_count(self) -> int:
+        """F, the number of frames of `_frames`; the end effectors are the last
+        ``prod(ee_shape)`` of them."""
+        return self.dof + 1
+
+    @property
     def revolute(self) -> np.ndarray:
         """(n,) bool, True for R joints (static)."""
         return np.array([j == "R" for j in self.joints])

@@ -204,36 +204,51 @@ def _translate(pos) -> np.ndarray:
     return _transform(np.eye(3), pos)
 
 
-def load(path_or_xml, *, ee, base=None) -> SpatialChain:
-    """A spatial serial chain from an MJCF or URDF description.
+def load(path_or_xml, *, ee, base=None, floating_base=False):
+    """A spatial serial chain, or a kinematic tree, from an MJCF or URDF description.
 
     **Arguments:**
 
     - `path_or_xml`: a file path, or the XML text itself (MJCF or URDF).
-    - `ee`: the name of the end-effector body or site (a body is looked up first).
+    - `ee`: the name of the end-effector body or site (a body is looked up first), or a
+      list or tuple of such names: the end effectors of a tree.
     - `base`: the name of the root body; default the world. Poses are given in this
       body's frame.
+    - `floating_base`: accept a free joint at the root (a child of the world, `base`
+      None) as six leading joints: x, y, z slides along the world axes, then roll, pitch,
+      yaw (q3, q4, q5) with the base's rotation R = Rz(q5) Ry(q4) Rx(q3).
 
-    **Returns:** a `SpatialChain` of the hinge and slide joints on the path from `base`
-    to `ee`, with limits from the file. Fixed joints (bodies without joints) fold into
-    the fixed transforms between frames.
+    **Returns:** for one name, a `SpatialChain` of the hinge and slide joints on the path
+    from `base` to `ee`, with limits from the file; fixed joints (bodies without joints)
+    fold into the fixed transforms between frames. Where that path needs what only a
+    tree has (a coupled joint, a floating base), a `SpatialTree` with a serial chain's
+    shapes (one end effector, no k axis). For a list of names, a `SpatialTree` of the
+    joints on the paths from `base` to each end effector (shared joints once, in the
+    file's order); its `dof` joints are the independent ones (a coupled joint follows
+    its leader).
 
     **Raises:** `JaxkinError` for an unknown name (the message lists those that exist), a
-    name that is not a string, a `base` that is not an ancestor of `ee`, free or ball
-    joints on the path, a joint on the path coupled to another (a URDF ``<mimic>``, an MJCF
-    joint equality) or locked (URDF ``lower == upper``), a URDF joint on the path with
-    ``lower > upper``, a path without joints, and the source errors of `compile_model`.
+    name that is not a string, a repeated name, a `base` that is not an ancestor of
+    `ee`, ball joints on the path, free joints without `floating_base`, a joint coupled
+    by a non-linear polynomial, a locked joint (URDF ``lower == upper``), a URDF joint
+    with ``lower > upper``, a path without joints, and the source errors of
+    `compile_model`.
     """
     import mujoco
+
+    from .tree_load import build_tree
 
     if not isinstance(path_or_xml, str | os.PathLike):
         raise JaxkinError(
             f"path_or_xml: expected a path or XML text (str), got {type(path_or_xml).__name__}"
         )
-    if not isinstance(ee, str):
-        raise JaxkinError(f"ee: expected a body or site name (str), got {type(ee).__name__}")
+    _check_ee_names(ee)
     if base is not None and not isinstance(base, str):
         raise JaxkinError(f"base: expected a body name (str) or None, got {type(base).__name__}")
+    if not isinstance(floating_base, bool):
+        raise JaxkinError(
+            f"floating_base: expected True or False, got {type(floating_base).__name__}"
+        )
     source = os.fsdecode(path_or_xml)
     if not is_xml_text(source) and os.path.isfile(source):
         source = os.path.abspath(source)
@@ -245,23 +260,21 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
 
     bodies = _names(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody)
     sites = _names(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite)
-    tip = np.eye(4)
-    if ee in bodies:
-        ee_body = bodies.index(ee)
-    elif ee in sites:
-        sid = sites.index(ee)
-        ee_body = int(model.site_bodyid[sid])
-        tip = _transform(_quat_to_mat(model.site_quat[sid]), model.site_pos[sid])
-    else:
-        raise JaxkinError(
-            f"ee: no body or site named {ee!r}; bodies: {_named(bodies)}; sites: {_named(sites)}"
-        )
+    names_in = [ee] if isinstance(ee, str) else list(ee)
+    ees = [(name, *_find_ee(model, name, bodies, sites)) for name in names_in]
     if base is None:
         base_body, base_name = 0, bodies[0]
     elif base in bodies:
         base_body, base_name = bodies.index(base), base
     else:
         raise JaxkinError(f"base: no body named {base!r}; bodies: {_named(bodies)}")
+    if not isinstance(ee, str):
+        return build_tree(model, ees, base_body, ranges=ranges, floating_base=floating_base,
+                          source=source, serial=False)  # fmt: skip
+    _, ee_body, tip = ees[0]
+    if floating_base or _crosses_coupled(model, ee_body, base_body, coupled):
+        return build_tree(model, ees, base_body, ranges=ranges,
+                          floating_base=floating_base, source=source, serial=True)  # fmt: skip
 
     path = []  # bodies from ee up to (excluding) base
     b = ee_body
@@ -289,7 +302,8 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
                 raise JaxkinError(
                     f"ee: the path from {base_name!r} to {ee!r} crosses the {kind} joint "
                     f"{jname!r} of body {_body_label(bodies, b)!r}; only hinge and slide "
-                    f"joints form a serial chain (choose a base below it)"
+                    "joints form a serial chain (choose a base below it; for a free joint at the root, "
+                    "pass floating_base=True)"
                 )
             _check_joint(j, jname, ranges, coupled, names)
             anchor = np.asarray(model.jnt_pos[j], dtype=np.float64)
@@ -324,6 +338,51 @@ def load(path_or_xml, *, ee, base=None) -> SpatialChain:
         base=base_name,
         source=source,
     )
+
+
+def _check_ee_names(ee):
+    """A `JaxkinError` unless `ee` is a name or a non-empty list / tuple of distinct names."""
+    if isinstance(ee, str):
+        return
+    if not isinstance(ee, list | tuple):
+        raise JaxkinError(
+            f"ee: expected a body or site name (str) or a list / tuple of them, got "
+            f"{type(ee).__name__}"
+        )
+    if not ee:
+        raise JaxkinError("ee: expected at least one end-effector name, got an empty list")
+    for i, name in enumerate(ee):
+        if not isinstance(name, str):
+            raise JaxkinError(
+                f"ee: expected body or site names (str), got {type(name).__name__} "
+                f"{name!r} at index {i}"
+            )
+    repeated = sorted({name for name in ee if ee.count(name) > 1})
+    if repeated:
+        raise JaxkinError(f"ee: expected distinct names, got {repeated} more than once")
+
+
+def _find_ee(model, ee, bodies, sites):
+    """(body id, tip transform (4, 4)) of an end-effector body or site name."""
+    if ee in bodies:
+        return bodies.index(ee), np.eye(4)
+    if ee in sites:
+        sid = sites.index(ee)
+        tip = _transform(_quat_to_mat(model.site_quat[sid]), model.site_pos[sid])
+        return int(model.site_bodyid[sid]), tip
+    raise JaxkinError(
+        f"ee: no body or site named {ee!r}; bodies: {_named(bodies)}; sites: {_named(sites)}"
+    )
+
+
+def _crosses_coupled(model, b, base_body, coupled) -> bool:
+    """Whether a joint on the path from `base_body` down to body `b` is coupled."""
+    while b not in (base_body, 0):
+        if any(j in coupled for j in range(model.body_jntadr[b],
+                                           model.body_jntadr[b] + model.body_jntnum[b])):  # fmt: skip
+            return True
+        b = int(model.body_parentid[b])
+    return False
 
 
 def _ancestors(model, b: int) -> list[int]:

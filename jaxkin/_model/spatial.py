@@ -112,9 +112,7 @@ class SpatialChain(Chain):
         return np.zeros(3)
 
     def twist_rows(self, pose, dpose):
-        rot = pose[..., :3, :3]
-        w = dpose[..., :3, :3] @ jnp.swapaxes(rot, -1, -2)  # skew(omega) for an exact derivative
-        return jnp.concatenate([dpose[..., :3, 3], vee(w)], -1)
+        return twist_rows(pose, dpose)
 
     def target_kind(self, target, name="target"):
         if target.ndim >= 2 and target.shape[-2:] == (4, 4):
@@ -128,32 +126,16 @@ class SpatialChain(Chain):
 
     def check_target(self, target, kind, name="target"):
         if kind == "pose":
-            _check_rigid(target, name)
+            check_rigid(target, name)
 
     def target_error(self, kind, target, pose):
-        pos_err = (
-            target[..., :3, 3] - pose[..., :3, 3] if kind == "pose" else target - pose[..., :3, 3]
-        )
-        if kind == "position":
-            return pos_err
-        # R_target R^T as a broadcast product (batched tiny `dot`s are slow on CPU)
-        rel = dot_short(target[..., :3, None, :3], pose[..., None, :3, :3])
-        return jnp.concatenate([pos_err, so3_log(rel)], -1)
+        return pose_error(kind, target, pose)
 
     def interpolate(self, kind, a, b, s):
-        if kind == "position":
-            return (1.0 - s) * a + s * b  # exact at both ends
-        # the geodesic R(s) = exp(s phi) R_a, phi = log(R_b R_a^T) (world frame)
-        phi = so3_log(b[:3, :3] @ a[:3, :3].T)
-        rot = jnp.where(s >= 1.0, b[:3, :3], so3_exp(s * phi) @ a[:3, :3])
-        pos = (1.0 - s) * a[:3, 3] + s * b[:3, 3]
-        return jnp.concatenate([jnp.concatenate([rot, pos[:, None]], 1), b[3:]], 0)
+        return interpolate(kind, a, b, s)
 
     def path_tangent(self, kind, a, b):
-        if kind == "position":
-            return b - a
-        phi = so3_log(b[:3, :3] @ a[:3, :3].T)
-        return jnp.concatenate([b[:3, 3] - a[:3, 3], phi])
+        return path_tangent(kind, a, b)
 
     def reach(self):
         return jnp.maximum(jnp.sum(jnp.linalg.norm(self.A_pos, axis=-1)), 1.0)
@@ -165,7 +147,45 @@ class SpatialChain(Chain):
         return model, list(self.joint_names)
 
 
-def _check_rigid(target, name):
+def twist_rows(pose, dpose):
+    """(..., 6) Jacobian rows (v, omega) from (..., 4, 4) poses and their derivatives."""
+    rot = pose[..., :3, :3]
+    w = dpose[..., :3, :3] @ jnp.swapaxes(rot, -1, -2)  # skew(omega) for an exact derivative
+    return jnp.concatenate([dpose[..., :3, 3], vee(w)], -1)
+
+
+def pose_error(kind, target, pose):
+    """(..., 3) position or (..., 6) pose residual target - pose of (..., 4, 4) poses: the
+    position rows, then log(R_target R^T) (world frame) for a pose target."""
+    pos_err = target[..., :3, 3] - pose[..., :3, 3] if kind == "pose" else target - pose[..., :3, 3]
+    if kind == "position":
+        return pos_err
+    # R_target R^T as a broadcast product (batched tiny `dot`s are slow on CPU)
+    rel = dot_short(target[..., :3, None, :3], pose[..., None, :3, :3])
+    return jnp.concatenate([pos_err, so3_log(rel)], -1)
+
+
+def interpolate(kind, a, b, s):
+    """One target (a (3,) position or a (4, 4) pose) a fraction s of the way from a to b
+    (a geodesic for the rotation, world frame), exact at s = 0 and 1."""
+    if kind == "position":
+        return (1.0 - s) * a + s * b  # exact at both ends
+    # the geodesic R(s) = exp(s phi) R_a, phi = log(R_b R_a^T) (world frame)
+    phi = so3_log(b[:3, :3] @ a[:3, :3].T)
+    rot = jnp.where(s >= 1.0, b[:3, :3], so3_exp(s * phi) @ a[:3, :3])
+    pos = (1.0 - s) * a[:3, 3] + s * b[:3, 3]
+    return jnp.concatenate([jnp.concatenate([rot, pos[:, None]], 1), b[3:]], 0)
+
+
+def path_tangent(kind, a, b):
+    """d interpolate(kind, a, b, s) / ds: (3,) or (6,) (v, omega)."""
+    if kind == "position":
+        return b - a
+    phi = so3_log(b[:3, :3] @ a[:3, :3].T)
+    return jnp.concatenate([b[:3, 3] - a[:3, 3], phi])
+
+
+def check_rigid(target, name):
     """(..., 4, 4) spatial pose targets must be rigid transforms (where finite and concrete:
     a NaN target is left to come back with success=False)."""
     if v.is_tracer(target) or not target.size:
@@ -234,9 +254,15 @@ def joint_constants(chain, dt):
     so one compiled kernel) and w (n, 3), computed with elementwise products (no tiny
     dots) and differentiable in the chain's geometry.
     """
-    a_rot = chain.A_rot[:-1].astype(dt)
-    ax = chain.axes.astype(dt)
-    hinge = np.asarray(chain.revolute)
+    return joint_constants_of(chain.A_rot[:-1], chain.axes, chain.revolute, dt)
+
+
+def joint_constants_of(a_rot, axes, hinge, dt):
+    """`joint_constants` of the joints' fixed rotations (n, 3, 3), unit axes (n, 3) and
+    hinge flags (n,) bool (static)."""
+    a_rot = a_rot.astype(dt)
+    ax = axes.astype(dt)
+    hinge = np.asarray(hinge)
     r0, r1, r2 = (_at(a_rot, m, 2) for m in range(3))  # columns (n, 3)
     x, y, z = (_at(ax, m, 1, keep=True) for m in range(3))  # (n, 1)
     a_ax = r0 * x + r1 * y + r2 * z  # (n, 3): A a
