@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
@@ -195,3 +196,174 @@ def test_fk_and_jacobians_match_mujoco(case, loaded):
     for method in ("analytic", "autodiff", "fd"):
         got = np.asarray(jk.jacobians(tree, q, method=method))[:, ref.checked]
         np.testing.assert_allclose(got, jacs, rtol=0, atol=TOL[method], err_msg=method)
+
+
+def test_shapes_names_and_zero_columns(loaded):
+    tree, _, q, _, _ = loaded["baxter"]
+    k, n = len(tree.ee_names), tree.dof
+    frames = jk.fk(tree, q)
+    assert frames.shape == (BATCH, tree.frame_count, 4, 4) == (BATCH, len(tree.frame_names), 4, 4)
+    np.testing.assert_array_equal(jk.end_effector(tree, q), frames[:, -k:])
+    jac = jk.jacobian(tree, q)
+    assert jac.shape == (BATCH, k, 6, n)
+    np.testing.assert_array_equal(jac, jk.jacobians(tree, q)[:, -k:])
+    np.testing.assert_array_equal(jk.jacobian(tree, q, frame=2), jk.jacobians(tree, q)[:, 2])
+    left = np.array([name.startswith("left") for name in tree.joint_names])
+    assert left.sum() == 7 and n == 14
+    for i, name in enumerate(tree.ee_names):
+        moved = np.abs(np.asarray(jac[:, i])).max(axis=(0, 1)) > 0
+        want = left if name.startswith("left") else ~left
+        if name == "left_lower_elbow":  # s0, s1, e0 and e1 move the elbow's body
+            want = np.isin(tree.joint_names, ["left_s0", "left_s1", "left_e0", "left_e1"])
+        np.testing.assert_array_equal(moved, want, err_msg=name)
+
+
+def test_shared_joints_appear_once_in_the_files_order(loaded):
+    tree = loaded["g1"][0]
+    model = compile_model(G1)
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in tree.joint_names]
+    assert min(ids) >= 0 and ids == sorted(set(ids))
+    assert {"waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint"} <= set(tree.joint_names)
+    assert tree.dof == 29  # 2 legs of 6, the waist's 3, 2 arms of 7
+
+
+def test_joint_torques_match_mujoco_apply_ft(loaded):
+    """tau = sum_i J_i^T w_i against MuJoCo's mj_applyFT (forces and torques applied at
+    each end effector's point, mapped to generalized forces by MuJoCo)."""
+    tree, ref, q, _, _ = loaded["baxter"]
+    m, d = ref.m, ref.d
+    w = np.random.default_rng(3).normal(size=(BATCH, len(tree.ee_names), 6))
+    got6 = np.asarray(jk.joint_torques(tree, q, w))
+    got3 = np.asarray(jk.joint_torques(tree, q, w[..., :3]))
+    dofs = [m.jnt_dofadr[j] for j in ref.indep]
+    for b in range(BATCH):
+        d.qpos[:] = ref.qpos(q[b])
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        for moments, got in ((True, got6), (False, got3)):
+            qfrc = np.zeros(m.nv)
+            for i, name in enumerate(tree.ee_names):
+                body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+                torque = w[b, i, 3:] if moments else np.zeros(3)
+                mujoco.mj_applyFT(m, d, w[b, i, :3], torque, d.xpos[body], body, qfrc)
+            np.testing.assert_allclose(got[b], qfrc[dofs], rtol=0, atol=1e-12)
+
+
+def test_joint_torques_sum_the_mujoco_jacobians_with_coupling(loaded):
+    tree, ref, q, _, jacs = loaded["panda"]
+    k = len(tree.ee_names)
+    w = np.random.default_rng(4).normal(size=(BATCH, k, 6))
+    want = np.einsum("bkmn,bkm->bn", jacs[:, -k:], w)
+    np.testing.assert_allclose(jk.joint_torques(tree, q, w), want, rtol=0, atol=1e-12)
+    with pytest.raises(jk.JaxkinError, match=r"^wrench: expected shape \(\.\.\., 3, 3\) or"):
+        jk.joint_torques(tree, q, w[:2, 0])
+
+
+def test_full_q_follows_mujocos_equality(loaded):
+    for case in ("panda", "mjcf"):
+        tree, ref, q, _, _ = loaded[case]
+        m = ref.m
+        adr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
+               for n in tree.full_joint_names]  # fmt: skip
+        want = np.stack([ref.qpos(qi)[adr] for qi in q])
+        assert len(tree.full_joint_names) == tree.dof + 1  # one follower each
+        np.testing.assert_allclose(tree.full_q(q), want, rtol=0, atol=1e-15, err_msg=case)
+
+
+def test_a_serial_path_through_a_mimic_joint_keeps_serial_shapes():
+    """One ee whose path crosses a follower (panda_finger_joint2): a tree with a serial
+    chain's shapes, whose dof includes the off-path leader panda_finger_joint1."""
+    tree = jk.load(PANDA, ee="panda_rightfinger")
+    assert tree.ee_shape == () and tree.dof == 8
+    assert tree.joint_names[-1] == "panda_finger_joint1"
+    ref = MjTree(compile_model(PANDA), tree)
+    q = np.linspace(-1.0, 1.0, tree.dof)[None] * 0.5
+    pose, jac = ref(q)
+    np.testing.assert_allclose(jk.end_effector(tree, q[0]), pose[0, -1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(jk.jacobian(tree, q[0]), jac[0, -1], rtol=0, atol=1e-12)
+    assert np.abs(jac[0, -1, :3, -1]).max() > 0.5  # the leader moves the finger
+    assert tree.target_kind(jnp.eye(4), "t") == ("pose", 2)
+    assert tree.target_kind(jnp.zeros(3), "t") == ("position", 1)
+
+
+def test_floating_base_is_roll_pitch_yaw_about_world_axes(loaded):
+    tree, ref, q, frames, _ = loaded["g1_floating"]
+    assert tree.joint_names[:6] == tuple(f"root_{s}" for s in ("x", "y", "z", "rx", "ry", "rz"))
+    assert tree.joints[:6] == "PPPRRR"
+    assert np.all(np.isinf(np.asarray(tree.limits[:6])))
+    pelvis = list(tree.frame_names).index("pelvis") + 5  # the last of its six frames
+    got = np.asarray(jk.fk(tree, q))[:, pelvis]
+    for b in range(BATCH):
+        np.testing.assert_allclose(got[b, :3, 3], q[b, :3], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(got[b, :3, :3], ref.base_rot(q[b]), rtol=0, atol=1e-14)
+
+
+def test_target_error_layout_and_its_derivative(loaded):
+    """The residual is ee-major (position rows, then rotation rows) and its derivative
+    along q is -task_jacobian of the end effectors' Jacobians (for the rotation rows at
+    zero error, where d log(R_t R^T) = -omega exactly)."""
+    tree, _, q, _, _ = loaded["mjcf"]
+    k = len(tree.ee_names)
+    q0 = jnp.asarray(q[0])
+    target = jk.end_effector(tree, q[1])
+    for kind, m in (("pose", 6), ("position", 3)):
+        tgt = target if kind == "pose" else target[:, :3, 3]
+        assert tree.target_kind(tgt) == (kind, 3 if kind == "pose" else 2)
+
+        def err(qq, kind=kind, tgt=tgt):
+            return tree.target_error(kind, tgt, tree._end_effector(qq))
+
+        e = np.asarray(err(q0))
+        assert e.shape == (k * m,)
+        pose = np.asarray(jk.end_effector(tree, q0))
+        for i in range(k):
+            np.testing.assert_allclose(
+                e[i * m : i * m + 3], target[i, :3, 3] - pose[i, :3, 3], rtol=0, atol=1e-15
+            )
+        rows = tree.task_jacobian(kind, tree._ee_pose_jacobian(q0)[1])
+        assert rows.shape == (k * m, tree.dof)
+        at = q0 if kind == "position" else jnp.asarray(q[1])
+        rows = tree.task_jacobian(kind, tree._ee_pose_jacobian(at)[1])
+        np.testing.assert_allclose(jax.jacfwd(err)(at), -rows, rtol=0, atol=1e-12)
+
+
+def test_interpolate_and_tangent_per_end_effector(loaded):
+    tree, _, q, _, _ = loaded["mjcf"]
+    a, b = jk.end_effector(tree, q[0]), jk.end_effector(tree, q[1])
+    np.testing.assert_allclose(tree.interpolate("pose", a, b, 0.0), a, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(tree.interpolate("pose", a, b, 1.0), b, rtol=0, atol=1e-15)
+    h = 1e-6
+    mid = [tree.interpolate("pose", a, b, s) for s in (0.5 - h, 0.5 + h)]
+    tangent = tree.path_tangent("pose", a, b).reshape(len(tree.ee_names), 6)
+    np.testing.assert_allclose(
+        tree.twist_rows(tree.interpolate("pose", a, b, 0.5), (mid[1] - mid[0]) / (2 * h)),
+        tangent, rtol=0, atol=1e-8,
+    )  # fmt: skip
+
+
+def test_bad_input():
+    with pytest.raises(jk.JaxkinError, match=r"^ee: no body or site named 'nope'; bodies: \["):
+        jk.load(TREE, ee=["l_tool", "nope"])
+    with pytest.raises(jk.JaxkinError, match=r"^ee: expected distinct names, got \['l_tool'\]"):
+        jk.load(TREE, ee=["l_tool", "r_hand", "l_tool"])
+    with pytest.raises(jk.JaxkinError, match=r"^ee: expected body or site names \(str\), got int"):
+        jk.load(TREE, ee=["l_tool", 3])
+    with pytest.raises(jk.JaxkinError, match=r"^ee: expected at least one"):
+        jk.load(TREE, ee=[])
+    with pytest.raises(jk.JaxkinError, match=r"^floating_base: True, but no free joint"):
+        jk.load(TREE, ee=["l_tool"], floating_base=True)
+    with open(TREE) as fh:
+        text = fh.read()
+    with pytest.raises(jk.JaxkinError, match=r"^ee: joint 'r_wrist' follows a polynomial"):
+        jk.load(text.replace('polycoef="0.1 0.5 0 0 0"', 'polycoef="0.1 0.5 0.2 0 0"'), ee="r_hand")
+    free = text.replace('<body name="torso" pos="0 0 0.5" euler="0 0 15">',
+                        '<body name="torso" pos="0 0 0.5"><freejoint name="fly"/>')  # fmt: skip
+    free = free.replace('<joint name="waist" type="hinge" axis="0 0 1" range="-90 90"/>', "")
+    with pytest.raises(jk.JaxkinError, match=r"^ee: .*free joint 'fly'.*floating_base=True"):
+        jk.load(free, ee=["l_tool", "r_hand"])
+    tree = jk.load(free, ee=["l_tool", "r_hand"], floating_base=True)
+    assert tree.dof == 6 + 5 and tree.floating == "fly"
+    with pytest.raises(jk.JaxkinError, match=r"^target: expected shape \(\.\.\., 2, 3\)"):
+        tree.target_kind(jnp.zeros((3, 3)))
+    with pytest.raises(jk.JaxkinError, match=r"^chain: the simulator drives fixed-base"):
+        tree.mujoco_model()

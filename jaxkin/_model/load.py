@@ -302,8 +302,8 @@ def load(path_or_xml, *, ee, base=None, floating_base=False):
                 raise JaxkinError(
                     f"ee: the path from {base_name!r} to {ee!r} crosses the {kind} joint "
                     f"{jname!r} of body {_body_label(bodies, b)!r}; only hinge and slide "
-                    "joints form a serial chain (choose a base below it; for a free joint at the root, "
-                    "pass floating_base=True)"
+                    "joints form a serial chain (choose a base below it; for a free joint "
+                    "at the root, pass floating_base=True)"
                 )
             _check_joint(j, jname, ranges, coupled, names)
             anchor = np.asarray(model.jnt_pos[j], dtype=np.float64)
@@ -378,8 +378,8 @@ def _find_ee(model, ee, bodies, sites):
 def _crosses_coupled(model, b, base_body, coupled) -> bool:
     """Whether a joint on the path from `base_body` down to body `b` is coupled."""
     while b not in (base_body, 0):
-        if any(j in coupled for j in range(model.body_jntadr[b],
-                                           model.body_jntadr[b] + model.body_jntnum[b])):  # fmt: skip
+        first = int(model.body_jntadr[b])
+        if any(j in coupled for j in range(first, first + int(model.body_jntnum[b]))):
             return True
         b = int(model.body_parentid[b])
     return False
