@@ -24,6 +24,7 @@ from ._model.load import load as load
 from ._model.planar import PlanarChain as PlanarChain
 from ._model.planar import planar as planar
 from ._model.spatial import SpatialChain as SpatialChain
+from ._model.tree import SpatialTree as SpatialTree
 from ._shard import shard_batch as shard_batch
 
 __version__ = "0.1.0"
@@ -47,6 +48,7 @@ __all__ = [
     "JaxkinError",
     "PlanarChain",
     "SpatialChain",
+    "SpatialTree",
     "analytic",
     "end_effector",
     "fk",

@@ -268,16 +268,20 @@ def _urdf(j2_lower, j2_upper, j2_extra=""):
     return f'<robot name="r">{links}{"".join(joints)}</robot>'
 
 
-def test_mimic_joint_on_the_path_is_refused():
-    mimic = _urdf(-1, 1, '<mimic joint="j1" multiplier="2"/>')
-    with pytest.raises(jk.JaxkinError, match=r"^ee: .*'j2', coupled to 'j1'"):
-        jk.load(mimic, ee="l3")
+def test_mimic_joint_on_the_path_gives_a_tree_with_serial_shapes():
+    mimic = _urdf(-1, 1, '<mimic joint="j1" multiplier="2" offset="0.1"/>')
+    tree = jk.load(mimic, ee="l3")
+    assert isinstance(tree, jk.SpatialTree) and tree.ee_shape == ()
+    assert tree.joint_names == ("j1", "j3") and tree.full_joint_names == ("j1", "j2", "j3")
+    # the URDF's mimic: j2 = multiplier * j1 + offset
+    np.testing.assert_allclose(tree.full_q(np.array([0.3, -0.5])), [0.3, 0.7, -0.5], atol=1e-15)
+    assert jk.end_effector(tree, np.zeros(2)).shape == (4, 4)
+    assert jk.jacobian(tree, np.zeros(2)).shape == (6, 2)
     assert jk.load(mimic, ee="l1").joint_names == ("j1",)  # the follower is off the path
     # the Panda's second finger mimics the first: the arm and the first finger still load
-    assert jk.load(PANDA, ee="panda_hand").dof == 7
+    assert isinstance(jk.load(PANDA, ee="panda_hand"), jk.SpatialChain)
     assert jk.load(PANDA, ee="panda_leftfinger").joint_names[-1] == "panda_finger_joint1"
-    with pytest.raises(jk.JaxkinError, match=r"^ee: .*'panda_finger_joint2', coupled"):
-        jk.load(PANDA, ee="panda_rightfinger")
+    assert jk.load(PANDA, ee="panda_rightfinger").joint_names[-1] == "panda_finger_joint1"
 
 
 def test_locked_and_reversed_urdf_limits_are_refused():
@@ -338,10 +342,16 @@ def test_model_mujoco_cannot_compile():
         )
 
 
-@pytest.mark.parametrize("ee", [3, None, ["tool"], b"tool"])
+@pytest.mark.parametrize("ee", [3, None, b"tool", {"tool"}])
 def test_ee_not_a_string(ee):
     with pytest.raises(jk.JaxkinError, match=r"^ee: expected a body or site name \(str\)"):
         jk.load(ARM5, ee=ee)
+
+
+def test_a_list_of_one_ee_is_a_tree():
+    tree = jk.load(ARM5, ee=["tool"])
+    assert isinstance(tree, jk.SpatialTree) and tree.ee_shape == (1,)
+    assert jk.end_effector(tree, np.zeros(tree.dof)).shape == (1, 4, 4)
 
 
 @pytest.mark.parametrize("base", [0, ["link1"]])

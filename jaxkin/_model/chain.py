@@ -42,6 +42,11 @@ class Chain:
         ``prod(ee_shape)`` of them."""
         return self.dof + 1
 
+    def draw_order(self) -> tuple[int, ...]:
+        """The frames a plot joins with one line, base first (-1 stands for the base); the
+        last is the end effector whose path is drawn. A serial chain: every frame in turn."""
+        return tuple(range(-1, self.frame_count))
+
     @property
     def revolute(self) -> np.ndarray:
         """(n,) bool, True for R joints (static)."""

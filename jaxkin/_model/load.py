@@ -144,15 +144,8 @@ def _coupled(model) -> dict[int, int]:
     }
 
 
-def _check_joint(j: int, jname: str, ranges, coupled, names):
-    """Raise for a path joint that `load` cannot make a free chain joint of."""
-    if j in coupled:
-        leader = names[coupled[j]] or f"<joint {coupled[j]}>"
-        raise JaxkinError(
-            f"ee: the path crosses joint {jname!r}, coupled to {leader!r} (a URDF <mimic> or "
-            "MJCF joint equality); coupled joints are not supported yet (choose an ee or base "
-            "that leaves it out)"
-        )
+def _check_joint(jname: str, ranges):
+    """Raise for a path joint whose URDF limits are locked or reversed."""
     if jname in ranges:
         lower, upper = ranges[jname]
         if lower == upper:
@@ -256,7 +249,6 @@ def load(path_or_xml, *, ee, base=None, floating_base=False):
     ranges = urdf_ranges(root)
     model = _compile(root, text, path)
     coupled = _coupled(model)
-    names = _names(model, mujoco.mjtObj.mjOBJ_JOINT, model.njnt)
 
     bodies = _names(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody)
     sites = _names(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite)
@@ -305,7 +297,7 @@ def load(path_or_xml, *, ee, base=None, floating_base=False):
                     "joints form a serial chain (choose a base below it; for a free joint "
                     "at the root, pass floating_base=True)"
                 )
-            _check_joint(j, jname, ranges, coupled, names)
+            _check_joint(jname, ranges)
             anchor = np.asarray(model.jnt_pos[j], dtype=np.float64)
             a_list.append(acc @ _translate(anchor))
             acc = _translate(-anchor)

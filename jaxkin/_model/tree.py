@@ -126,6 +126,18 @@ class SpatialTree(Chain):
         """Per end effector, its frames from the base down: the points a plot joins."""
         return [_ancestry(self.parents, f)[::-1] for f in self.ee_frames]
 
+    def draw_order(self) -> tuple[int, ...]:
+        """Each branch from the base (-1) down to its end effector and, but for the last,
+        back up again: one line that draws every branch and ends at the last end
+        effector."""
+        order = [-1]
+        branches = self.branches()
+        for i, branch in enumerate(branches):
+            order += branch
+            if i < len(branches) - 1:
+                order += branch[-2::-1] + [-1]
+        return tuple(order)
+
     def full_q(self, q):
         """Every tree joint's value (..., n_all), in the order of `full_joint_names`, from
         (..., n) independent joint values (rad or m): coupled joints expanded."""

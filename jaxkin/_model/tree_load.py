@@ -129,7 +129,7 @@ def build_tree(model, ees, base_body, *, ranges, floating_base, source, serial):
                     f"{_body_label(bodies, b)!r}; only hinge, slide and (with floating_base) "
                     "free joints are supported"
                 )
-            _check_joint(j, jname, ranges, {}, jnames)
+            _check_joint(jname, ranges)
             anchor = np.asarray(model.jnt_pos[j], np.float64)
             rows.append((acc @ _translate(anchor), np.asarray(model.jnt_axis[j], np.float64),
                          float(model.qpos0[model.jnt_qposadr[j]]), "R" if jtype == hinge else "P",
@@ -163,7 +163,7 @@ def build_tree(model, ees, base_body, *, ranges, floating_base, source, serial):
         if jtype not in (hinge, slide):
             raise JaxkinError(f"ee: joint {jname!r} leads a coupled joint but is not a hinge "
                               "or slide")  # fmt: skip
-        _check_joint(j, jname, ranges, {}, jnames)
+        _check_joint(jname, ranges)
         letters.append("R" if jtype == hinge else "P")
         names.append(jname)
         limits.append(model.jnt_range[j] if model.jnt_limited[j] else [-np.inf, np.inf])

@@ -107,11 +107,12 @@ def _padded(f, chain, q: np.ndarray) -> np.ndarray:
 
 
 def frame_points(chain, q: np.ndarray) -> np.ndarray:
-    """(T, n+2, d) points to draw an arm through: the base, then the n+1 frame origins."""
+    """(T, P, d) points to draw an arm through: the base, then the frame origins in the
+    chain's `draw_order` (a serial chain: its n+1 frames, P = n+2; a tree: every branch)."""
     frames = _padded(_fk, chain, q)
     pos, base = np.asarray(chain.position(frames)), chain.base_position()
     base = np.broadcast_to(base, (*pos.shape[:-2], 1, pos.shape[-1]))
-    return np.concatenate([base, pos], axis=-2)
+    return np.concatenate([base, pos], axis=-2)[:, np.asarray(chain.draw_order()) + 1]
 
 
 def ee_jacobian(chain, q: np.ndarray) -> np.ndarray:

@@ -88,10 +88,9 @@ def joint_rates(chain, kind: str, q, xd, xdd):
     field that a warm-started IK path follows (each solver step lies in J's row space).
     One sample: q (n,), xd and xdd (m,).
     """
-    rows = chain.task_rows(kind)
 
     def rate(q, y):
-        jac = chain._ee_pose_jacobian(q)[1][rows]
+        jac = chain.task_jacobian(kind, chain._ee_pose_jacobian(q)[1])
         return damped_pinv(jac.astype(y.dtype), y)
 
     qd = rate(q, xd)
