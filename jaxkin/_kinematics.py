@@ -1,6 +1,6 @@
 """Forward kinematics, Jacobians (finite differences, autodiff, closed form) and torques.
 
-Every function takes a chain (`PlanarChain` or `SpatialChain`) and joint values of
+Every function takes a chain (`PlanarChain`, `SpatialChain`, `SpatialTree`) and joint values of
 shape (..., n), and broadcasts over the leading axes. The chain supplies the
 kernels (``_frames``, ``_jacobians``, ``_end_effector``) and the pose arithmetic of
 `jaxkin._model.chain.Chain`; everything here is built on them, so every kind of model
@@ -32,7 +32,8 @@ def fk(chain, q):
 
     **Returns:** planar: (..., n+1, 3) poses [x, y, theta]; spatial: (..., n+1, 4, 4)
     homogeneous transforms in the base frame. Frame i < n sits at joint i+1 and moves
-    with link i+1; frame n is the end effector.
+    with link i+1; frame n is the end effector. A tree (`jk.SpatialTree`): (..., F, 4, 4),
+    one frame per tree joint then the k end effectors (``robot.frame_names``).
     """
     check_chain(chain)
     q = v.joint_config(chain, q)
@@ -40,7 +41,8 @@ def fk(chain, q):
 
 
 def end_effector(chain, q):
-    """Pose of the end effector: planar (..., 3) [x, y, theta]; spatial (..., 4, 4)."""
+    """Pose of the end effector: planar (..., 3) [x, y, theta]; spatial (..., 4, 4); a
+    tree's k end effectors (..., k, 4, 4)."""
     check_chain(chain)
     q = v.joint_config(chain, q)
     return _end_effector(chain, q)

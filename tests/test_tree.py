@@ -367,3 +367,15 @@ def test_bad_input():
         tree.target_kind(jnp.zeros((3, 3)))
     with pytest.raises(jk.JaxkinError, match=r"^chain: the simulator drives fixed-base"):
         tree.mujoco_model()
+
+
+def test_plot_draws_every_branch(loaded):
+    tree, _, q, _, _ = loaded["baxter"]
+    path = np.linspace(q[0], q[1], 4)
+    fig = jk.plot.trajectory(tree, path)
+    arm = [ln for ax in fig.axes for ln in ax.get_lines() if ln.get_gid() == "arm"]
+    pts = np.asarray(arm[-1].get_data_3d()).T  # the arm at the last sample
+    ends = np.asarray(jk.end_effector(tree, path[-1]))[:, :3, 3]
+    for end in ends:  # every end effector is on the drawn line
+        assert np.min(np.linalg.norm(pts - end, axis=1)) < 1e-12
+    np.testing.assert_allclose(pts[-1], ends[-1], rtol=0, atol=1e-12)
