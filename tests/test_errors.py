@@ -171,7 +171,6 @@ def test_bad_eps(arm, eps):
         (1.0, "float"),
         (True, "bool"),
         ("ee", "str"),
-        (None, "None"),
     ],
 )
 def test_bad_frame(arm, frame, fragment):
@@ -179,6 +178,16 @@ def test_bad_frame(arm, frame, fragment):
         jk.jacobian(arm, np.zeros(3), frame=frame)
     with raises("frame", fragment):
         jk.joint_torques(arm, np.zeros(3), [0.0, 1.0], frame=frame)
+
+
+def test_frame_none_is_the_end_effector(arm):
+    """frame=None (the default, which for a tree means every end effector) is frame -1."""
+    q = np.array([0.3, -0.2, 0.5])
+    np.testing.assert_array_equal(jk.jacobian(arm, q, frame=None), jk.jacobian(arm, q, frame=-1))
+    w = [0.0, 1.0]
+    np.testing.assert_array_equal(
+        jk.joint_torques(arm, q, w, frame=None), jk.joint_torques(arm, q, w, frame=-1)
+    )
 
 
 # -- wrench ---------------------------------------------------------------------------
