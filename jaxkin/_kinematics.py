@@ -205,6 +205,7 @@ def joint_torques(chain, q, wrench, *, frame=None, method="analytic"):
         ) from None
     jac = jacobian(chain, q, frame=frame, method=method)
     rows = jac[..., : w.shape[-1], :]
-    rows = rows.reshape(q.shape[:-1] + (-1,) + rows.shape[-2:])  # (..., K, m, n)
-    w = w.astype(rows.dtype).reshape(lead + (-1, w.shape[-1]))  # (..., K, m)
+    k = int(np.prod(ee))  # -1 would not do: an empty batch leaves it undetermined
+    rows = rows.reshape(q.shape[:-1] + (k,) + rows.shape[-2:])  # (..., K, m, n)
+    w = w.astype(rows.dtype).reshape(lead + (k, w.shape[-1]))  # (..., K, m)
     return jnp.einsum("...kmn,...km->...n", rows, w)

@@ -261,7 +261,7 @@ def test_bad_planar_model(kwargs, argument, fragment):
         ("<mujoco><worldbody>", dict(ee="tool"), "path_or_xml", "well-formed"),
         ("<html/>", dict(ee="tool"), "path_or_xml", "html"),
         ("<mujoco><worldbody/></mujoco>", dict(ee="tool"), "ee", "no body or site"),
-        (ARM5, dict(ee=["tool"]), "ee", "list"),
+        (ARM5, dict(ee=[["tool"]]), "ee", "list"),
         (ARM5, dict(ee=None), "ee", "NoneType"),
         (ARM5, dict(ee="tool", base=0), "base", "int"),
         (ARM5, dict(ee="link1", base="link2"), "base", "not an ancestor"),
