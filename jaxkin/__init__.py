@@ -15,6 +15,7 @@ from . import traj as traj
 from ._errors import JaxkinError as JaxkinError
 from ._ik.api import ik as ik
 from ._ik.result import IKResult as IKResult
+from ._ik.status import IKStatus as IKStatus
 from ._kinematics import end_effector as end_effector
 from ._kinematics import fk as fk
 from ._kinematics import jacobian as jacobian
@@ -45,6 +46,7 @@ def __dir__():
 
 __all__ = [
     "IKResult",
+    "IKStatus",
     "JaxkinError",
     "PlanarChain",
     "SpatialChain",

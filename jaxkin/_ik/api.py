@@ -17,6 +17,7 @@ from .residual import within
 from .result import IKResult
 from .seeds import default_q0
 from .solve import Options, solve_batch
+from .status import status as ik_status
 
 METHODS = ("lm", "gd")
 #: the most iterations one target may be given, (max_iters + 1) * (restarts + 2) (its
@@ -248,6 +249,8 @@ def ik(
     if limits:
         lim = chain.limits.astype(dt)
         success = success & jnp.all((q >= lim[:, 0]) & (q <= lim[:, 1]), -1)
+    finite = jnp.all(jnp.isfinite(flat_t).reshape(size, -1), -1)
+    code = ik_status(chain, kind, flat_t, q, success, tol_pos, finite, limits)
     q = q.reshape(batch + (chain.dof,))
     return IKResult(
         q=q,
@@ -255,6 +258,7 @@ def ik(
         pos_error=pos.reshape(batch + chain.ee_shape),
         rot_error=rot.reshape(batch + chain.ee_shape),
         iterations=its.reshape(batch),
+        status=code.reshape(batch),
     )
 
 

@@ -19,6 +19,8 @@ class IKResult:
         rot_error: (...) radians, the angle between target and end-effector
             orientation (0 for position targets).
         iterations: (...) int, iterations used (all seeds together).
+        status: (...) int8, why the solve ended: a `jk.IKStatus` code (CONVERGED where
+            `success`; else STALLED, BEYOND_REACH, LIMIT_BLOCKED or NONFINITE).
     """
 
     q: jax.Array
@@ -26,8 +28,11 @@ class IKResult:
     pos_error: jax.Array
     rot_error: jax.Array
     iterations: jax.Array
+    status: jax.Array
 
 
 jax.tree_util.register_dataclass(
-    IKResult, data_fields=["q", "success", "pos_error", "rot_error", "iterations"], meta_fields=[]
+    IKResult,
+    data_fields=["q", "success", "pos_error", "rot_error", "iterations", "status"],
+    meta_fields=[],
 )

@@ -13,6 +13,7 @@ theta], (4, 4) spatial); a twist or Jacobian row block has ``task_dim`` rows (pl
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 
 from .._errors import JaxkinError
@@ -133,6 +134,12 @@ class Chain:
         """A scalar at least 1 and at least the chain's reach from its base (meters): the
         span of random seeds of unlimited slides."""
         raise NotImplementedError
+
+    def reach_bound(self):
+        """(anchor (*ee_shape, position_dim), radius (*ee_shape,)): every end-effector
+        position lies within radius (meters) of its anchor, whatever q; a proven bound, not
+        a tight one (default: none, an infinite radius). `IKStatus.BEYOND_REACH` uses it."""
+        return jnp.zeros(self.ee_shape + (self.position_dim,)), jnp.full(self.ee_shape, jnp.inf)
 
     # -- simulation -----------------------------------------------------------------------
 

@@ -115,6 +115,13 @@ class PlanarChain(Chain):
     def reach(self):
         return jnp.maximum(jnp.sum(self.link_lengths), 1.0)
 
+    def reach_bound(self):
+        # from the base: every link, and every slide's longest travel (unlimited: none)
+        slides = jnp.asarray(~self.revolute)
+        travel = jnp.max(jnp.abs(self.limits), -1)
+        radius = jnp.sum(jnp.abs(self.link_lengths)) + jnp.sum(jnp.where(slides, travel, 0.0))
+        return jnp.asarray(self.base)[:2], radius
+
     def mujoco_model(self, *, gravity=True, torque_limit=None):
         import mujoco
 

@@ -140,6 +140,14 @@ class SpatialChain(Chain):
     def reach(self):
         return jnp.maximum(jnp.sum(jnp.linalg.norm(self.A_pos, axis=-1)), 1.0)
 
+    def reach_bound(self):
+        # from the first joint's anchor (fixed whatever q): the distances between the
+        # following anchors and the end effector, and every slide's longest travel
+        slides = jnp.asarray(~self.revolute)
+        travel = jnp.max(jnp.abs(self.limits - self.refs[:, None]), -1)
+        radius = jnp.sum(jnp.linalg.norm(self.A_pos[1:], axis=-1))
+        return self.A_pos[0], radius + jnp.sum(jnp.where(slides, travel, 0.0))
+
     def mujoco_model(self, *, gravity=True, torque_limit=None):
         from .mjcf import loaded_model
 
