@@ -576,7 +576,7 @@ def test_jit_equals_eager_without_retrace(batch, rng):
 def test_ikresult_is_a_pytree(batch):
     res = batch[2]
     leaves = jax.tree_util.tree_leaves(res)
-    assert len(leaves) == 5
+    assert len(leaves) == 6  # q, success, pos_error, rot_error, iterations, status
     assert all(isinstance(x, jax.Array) for x in leaves)
     flat, tree = jax.tree_util.tree_flatten(res)
     back = jax.tree_util.tree_unflatten(tree, flat)

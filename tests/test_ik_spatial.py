@@ -192,5 +192,5 @@ def test_bad_q0_shape(robots, q0):
 def test_ikresult_leaves(robots):
     _, res, _ = solved(robots, "panda", "position")
     leaves = jax.tree_util.tree_leaves(res)
-    assert len(leaves) == 5
+    assert len(leaves) == 6  # q, success, pos_error, rot_error, iterations, status
     np.testing.assert_array_equal(res.rot_error, 0.0)

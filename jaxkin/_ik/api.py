@@ -249,7 +249,7 @@ def ik(
     if limits:
         lim = chain.limits.astype(dt)
         success = success & jnp.all((q >= lim[:, 0]) & (q <= lim[:, 1]), -1)
-    finite = jnp.all(jnp.isfinite(flat_t).reshape(size, -1), -1)
+    finite = jnp.all(jnp.isfinite(flat_t), tuple(range(1, flat_t.ndim)))
     code = ik_status(chain, kind, flat_t, q, success, tol_pos, finite, limits)
     q = q.reshape(batch + (chain.dof,))
     return IKResult(

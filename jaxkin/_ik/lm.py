@@ -25,10 +25,12 @@ LAM_DOWN, LAM_UP, LAM_MIN = 0.3, 4.0, 1e-9
 LAM_STUCK = 1e10
 #: an accepted step that lowers the cost |e|^2 by less than this fraction ends the attempt
 FLAT = 1e-12
-#: the progress test: every WINDOW iterations an attempt's cost must have fallen below
-#: RATIO times its cost WINDOW iterations before, or the attempt ends (a fresh seed
-#: converges sooner than an attempt crawling towards a local minimum or along a limit)
-WINDOW, RATIO = 3, 0.5
+#: the progress test: at the first accepted step WINDOW or more iterations after the last
+#: check, an attempt's cost must have fallen below RATIO times its cost at that check, or
+#: the attempt ends (a fresh seed converges sooner than an attempt crawling towards a
+#: local minimum or along a limit); rejected steps while the damping adapts defer it, up
+#: to 2 WINDOW iterations
+WINDOW, RATIO = 4, 0.5
 
 
 def step(jac, e, lam, eps):
@@ -76,8 +78,10 @@ def stalled(lam, better, h, h_try, flat=FLAT):
     return (lam > LAM_STUCK) | (better & (jnp.abs(h - h_try) <= flat * h))
 
 
-def slow(it_seed, h, mark):
-    """The progress test after an attempt's `it_seed`-th iteration (its cost now `h`, its
-    cost at the last check `mark`): (whether the attempt ends, the new mark)."""
-    check = it_seed % WINDOW == 0
-    return check & ~(h < RATIO * mark), jnp.where(check, h, mark)  # NaN h: slow
+def slow(it, taken, h, mark, checked):
+    """The progress test after an attempt's `it`-th trial step (`taken`: accepted), its
+    cost now `h`, and `mark` at its last check, iteration `checked`: (whether the attempt
+    ends, the new mark, the new iteration of the last check)."""
+    check = (taken & (it - checked >= WINDOW)) | (it - checked >= 2 * WINDOW)
+    crawl = check & ~(h < RATIO * mark)  # NaN h: slow
+    return crawl, jnp.where(check, h, mark), jnp.where(check, it, checked)

@@ -109,7 +109,8 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         # per slot: the target, its seed k, the stride of its seed sequence (k, k + d, ...)
         idx=jnp.full(lanes, size, jnp.int32), k=zeros, d=zeros + 1, load=jnp.ones(lanes, bool),
         q=q0[:lanes], e=jnp.zeros((lanes, m), dt), jac=jnp.zeros(jac_shape.shape, dt), h=inf,
-        lam=jnp.ones(lanes, dt), mark=inf, stuck=jnp.zeros(lanes, bool), it_seed=zeros,
+        lam=jnp.ones(lanes, dt), mark=inf, checked=zeros, stuck=jnp.zeros(lanes, bool),
+        it_seed=zeros,
         best_q=q0[:lanes], best_h=inf, next=jnp.int32(0),
         # per target: the lowest attempt that converged and its answer; the best iterate of
         # those that did not (its cost, attempt, q); each attempt's iterations (-1: running)
@@ -226,15 +227,16 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         e = where(accept, e_try, s["e"])
         h = jnp.where(accept, h_try, s["h"])
         it_seed = jnp.where(fresh, 0, s["it_seed"] + 1)
-        mark = s["mark"]
+        mark, checked = s["mark"], s["checked"]
         if progress:
-            crawl, mark = lm.slow(it_seed, h, mark)
+            crawl, mark, checked = lm.slow(it_seed, better, h, mark, checked)
             stuck = stuck | (crawl & (k < polish))
         improved = fresh | (h < s["best_h"])  # False for NaN
         return dict(
             idx=idx, k=k, d=d, load=jnp.zeros_like(s["load"]), q=q, e=e,
             jac=where(accept, jac_try, s["jac"]), h=h,
             lam=jnp.where(fresh, first_lam(jac_try), lam), mark=jnp.where(fresh, h, mark),
+            checked=jnp.where(fresh, 0, checked),
             stuck=~fresh & stuck, it_seed=it_seed, best_q=where(improved, q, s["best_q"]),
             best_h=jnp.where(improved, h, s["best_h"]), next=s["next"] + taken, win=win,
             win_q=win_q, fail_h=fail_h, fail_k=fail_k, fail_q=fail_q, its=its, starter=starter,

@@ -38,7 +38,7 @@ def status(chain, kind, target, q, success, tol_pos, finite, limits):
     pos = chain.position(target) if kind == "pose" else target
     gap = jnp.sqrt(jnp.sum((pos - anchor.astype(pos.dtype)) ** 2, -1))
     far = gap > radius.astype(pos.dtype) + tol_pos  # (B, *ee_shape)
-    far = jnp.any(far.reshape(far.shape[:1] + (-1,)), -1)
+    far = jnp.any(far, tuple(range(1, far.ndim)))
     code = jnp.full(success.shape, IKStatus.STALLED, jnp.int8)
     if limits:
         lim = chain.limits.astype(q.dtype)
