@@ -13,9 +13,26 @@ theta], (4, 4) spatial); a twist or Jacobian row block has ``task_dim`` rows (pl
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .._errors import JaxkinError
+
+
+class Part(NamedTuple):
+    """One independent part of a model (`Chain.parts`).
+
+    Attributes:
+        tree: the part as a model of its own (its joints, limits and end effectors).
+        joints: (n_p,) int, where the part's joints sit in the whole model's q.
+        ees: (k_p,) int, where the part's end effectors sit in the whole model's end
+            effectors (a serial chain: [0]).
+    """
+
+    tree: Chain
+    joints: np.ndarray
+    ees: np.ndarray
 
 
 class Chain:
@@ -46,6 +63,12 @@ class Chain:
         """The frames a plot joins with one line, base first (-1 stands for the base); the
         last is the end effector whose path is drawn. A serial chain: every frame in turn."""
         return tuple(range(-1, self.frame_count))
+
+    def parts(self) -> tuple[Part, ...]:
+        """The model split into parts that share no joint, each solvable by IK on its own
+        (a tree's groups of end effectors, `SpatialTree.parts`); a serial chain is one
+        part, itself."""
+        return (Part(self, np.arange(self.dof), np.arange(int(np.prod(self.ee_shape)))),)
 
     @property
     def revolute(self) -> np.ndarray:

@@ -31,7 +31,7 @@ import numpy as np
 from .. import _validate as v
 from .._errors import JaxkinError
 from .._math.trig import sincos
-from .chain import Chain
+from .chain import Chain, Part
 from .spatial import (
     check_rigid,
     interpolate,
@@ -137,6 +137,62 @@ class SpatialTree(Chain):
             if i < len(branches) - 1:
                 order += branch[-2::-1] + [-1]
         return tuple(order)
+
+    def parts(self) -> tuple[Part, ...]:
+        """The independent parts of the tree: its end effectors grouped so that no two
+        groups share an independent joint (baxter's two arms; a humanoid on a floating
+        base is one part), each group as a tree of its own.
+
+        Two end effectors fall in one part when the tree joints above them (a coupled
+        joint's leader included) share an independent joint. A part's tree keeps the tree
+        joints above its end effectors, in the whole tree's order, and the independent
+        joints they follow; its arrays are the whole tree's rows, so it is the tree that
+        `jk.load` gives for those end effectors alone. A serial tree is one part.
+
+        **Returns:** a tuple of `Part` (`tree`, `joints` (n_p,) and `ees` (k_p,) int
+        arrays: the part's joints and end effectors in the whole tree's q and ee order),
+        ordered by their first end effector; every joint and end effector in one part.
+        """
+        n_all, k = len(self.tree_joints), len(self.ee_names)
+        above = [[j for j in _ancestry(self.parents, f) if j < n_all] for f in self.ee_frames]
+        cols = [{self.columns[j] for j in a} - {-1} for a in above]
+        groups: list[list[int]] = []
+        for i in range(k):  # merge every group sharing a column with end effector i
+            linked = [g for g in groups if any(cols[i] & cols[e] for e in g)]
+            merged = sorted({i}.union(*linked))
+            groups = [g for g in groups if g not in linked] + [merged]
+        groups.sort()
+        if len(groups) == 1 or self.serial:
+            return (Part(self, np.arange(self.dof), np.arange(k)),)
+        return tuple(self._part(sorted({j for e in g for j in above[e]}), g) for g in groups)
+
+    def _part(self, rows, ees) -> Part:
+        """The part of tree joints `rows` (sorted) and end effectors `ees`."""
+        n_all = len(self.tree_joints)
+        joints = np.array(sorted({self.columns[j] for j in rows} - {-1}), np.int64)
+        new_col = {int(c): i for i, c in enumerate(joints)}
+        new_row = {-1: -1, **{j: i for i, j in enumerate(rows)}}
+        frames = list(rows) + [n_all + e for e in ees]
+        take, rows_ = np.asarray(frames), np.asarray(rows)
+        tree = dataclasses.replace(
+            self,
+            A_rot=self.A_rot[take],
+            A_pos=self.A_pos[take],
+            axes=self.axes[rows_],
+            refs=self.refs[rows_],
+            limits=self.limits[joints],
+            q_scale=self.q_scale[rows_],
+            q_offset=self.q_offset[rows_],
+            joints="".join(self.joints[c] for c in joints),
+            tree_joints="".join(self.tree_joints[j] for j in rows),
+            parents=tuple(new_row[self.parents[f]] for f in frames),
+            columns=tuple(new_col.get(self.columns[j], -1) for j in rows),
+            joint_names=tuple(self.joint_names[c] for c in joints),
+            full_joint_names=tuple(self.full_joint_names[j] for j in rows),
+            frame_bodies=tuple(self.frame_bodies[j] for j in rows),
+            ee_names=tuple(self.ee_names[e] for e in ees),
+        )  # fmt: skip (a floating base joins every end effector: never split)
+        return Part(tree, joints, np.asarray(ees, np.int64))
 
     def full_q(self, q):
         """Every tree joint's value (..., n_all), in the order of `full_joint_names`, from
