@@ -82,3 +82,62 @@ def rotation_angle(ra, rb):
     )
     cos = 0.5 * (np.trace(m, axis1=-2, axis2=-1) - 1.0)
     return np.arctan2(sin, cos)
+
+
+class MjTreeFk:
+    """End-effector poses from C MuJoCo (`mj_kinematics`) of a tree's independent joints:
+    the joints set by name, a floating base's six (position, then rotations q3, q4, q5)
+    as MuJoCo's free joint with R = Rz(q5) Ry(q4) Rx(q3), the tree's documented
+    convention. Coupled joints are not handled (asserted)."""
+
+    def __init__(self, model, tree):
+        assert len(tree.full_joint_names) == tree.dof, "coupled joints are not handled here"
+        self.model, self.data = model, mujoco.MjData(model)
+        obj = mujoco.mjtObj
+        self.start = 6 if tree.floating else 0
+        self.free = (
+            mujoco.mj_name2id(model, obj.mjOBJ_JOINT, tree.floating) if tree.floating else -1
+        )
+        ids = [mujoco.mj_name2id(model, obj.mjOBJ_JOINT, n) for n in tree.joint_names[self.start :]]
+        assert min(ids) >= 0
+        self.adr = [model.jnt_qposadr[j] for j in ids]
+        self.ees = []
+        for name in tree.ee_names:
+            body = mujoco.mj_name2id(model, obj.mjOBJ_BODY, name)
+            site = mujoco.mj_name2id(model, obj.mjOBJ_SITE, name)
+            assert body >= 0 or site >= 0
+            self.ees.append((body, site))
+
+    @staticmethod
+    def base_rotation(rx, ry, rz):
+        def rot(axis, a):
+            c, s = np.cos(a), np.sin(a)
+            i, j = [(1, 2), (2, 0), (0, 1)][axis]
+            r = np.eye(3)
+            r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+            return r
+
+        return rot(2, rz) @ rot(1, ry) @ rot(0, rx)
+
+    def __call__(self, q):
+        """(..., k, 4, 4) end-effector poses of (..., n) joint values (float64)."""
+        q = np.asarray(q, np.float64)
+        m, d = self.model, self.data
+        out = np.zeros(q.shape[:-1] + (len(self.ees), 4, 4))
+        out[..., 3, 3] = 1.0
+        for i in np.ndindex(q.shape[:-1]):
+            d.qpos[:] = m.qpos0
+            d.qpos[self.adr] = q[i][self.start :]
+            if self.free >= 0:
+                a = m.jnt_qposadr[self.free]
+                d.qpos[a : a + 3] = q[i][:3]
+                mujoco.mju_mat2Quat(d.qpos[a + 3 : a + 7], self.base_rotation(*q[i][3:6]).ravel())
+            mujoco.mj_kinematics(m, d)
+            for e, (body, site) in enumerate(self.ees):
+                if body >= 0:
+                    pos, rot = d.xpos[body], d.xmat[body]
+                else:
+                    pos, rot = d.site_xpos[site], d.site_xmat[site]
+                out[i + (e,)][:3, :3] = rot.reshape(3, 3)
+                out[i + (e,)][:3, 3] = pos
+        return out

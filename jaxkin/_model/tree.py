@@ -191,7 +191,7 @@ class SpatialTree(Chain):
             full_joint_names=tuple(self.full_joint_names[j] for j in rows),
             frame_bodies=tuple(self.frame_bodies[j] for j in rows),
             ee_names=tuple(self.ee_names[e] for e in ees),
-        )  # fmt: skip (a floating base joins every end effector: never split)
+        )  # floating, source, base: the whole tree's (a floating base is never split)
         return Part(tree, joints, np.asarray(ees, np.int64))
 
     def full_q(self, q):
