@@ -139,6 +139,9 @@ def _check_readme(out: str):
     assert abs(float(far[1]) - (np.sqrt(10.0) - 2.0)) < 1e-4  # closest reach: |t| - 2
     # the implicit derivative of the 2R solution is the inverse of its Jacobian
     assert lines[lines.index("True True") + 2] == "True"
+    # trees: shapes, and position targets of both end effectors reached (one part)
+    assert "6 ('l_tool', 'r_hand') (2, 4, 4) (2, 6, 6)" in lines
+    assert "True (2,) 1" in lines
     # trajectories: 2 segments of 200 samples at 100 Hz from a start, the last included
     assert "(100, 3) (100, 3) (401, 2) 4.0" in lines
     assert lines[-1].startswith("q:")  # the JaxkinError names the argument
@@ -242,12 +245,33 @@ def _check_05(out: str):
     assert abs(motion - end) < 1e-4 + 1e-3 * end
 
 
+def _check_06(out: str):
+    """Both grippers of Baxter at their targets, by C MuJoCo's fk of the printed q."""
+    from oracles import PANDA, MjFk, rotation_angle
+
+    from jaxkin._model.load import compile_model
+
+    robots = os.path.dirname(os.path.dirname(os.path.dirname(PANDA)))
+    model = compile_model(os.path.join(robots, "baxter_description/urdf/baxter.urdf"))
+    names = re.search(r"14 joints: (.*)", out).group(1).split(", ")
+    targets = _array(out, "targets (2, 4, 4):").reshape(2, 4, 4)
+    q = _array(out, "q (rad):")
+    assert "success: True" in out and q.shape == (14,)
+    for i, ee in enumerate(("left_gripper", "right_gripper")):
+        pose = MjFk(model, names, ee)(q)
+        assert np.linalg.norm(pose[:3, 3] - targets[i, :3, 3]) < 1e-4, ee
+        assert rotation_angle(pose[:3, :3], targets[i, :3, :3]) < 1e-4, ee
+    reached = _array(out, "gripper positions reached (m):").reshape(2, 3)
+    np.testing.assert_allclose(reached, targets[:, :3, 3], rtol=0, atol=1e-4)
+
+
 CHECKS = {
     "01_fk_jacobians.py": _check_01,
     "02_plots.py": _check_02,
     "03_trajectories.py": _check_03,
     "04_replay.py": _check_04,
     "05_fit_link_lengths.py": _check_05,
+    "06_dual_arm.py": _check_06,
     "README.md": _check_readme,
 }
 
