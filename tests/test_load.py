@@ -284,9 +284,14 @@ def test_mimic_joint_on_the_path_gives_a_tree_with_serial_shapes():
     assert jk.load(PANDA, ee="panda_rightfinger").joint_names[-1] == "panda_finger_joint1"
 
 
-def test_locked_and_reversed_urdf_limits_are_refused():
-    with pytest.raises(jk.JaxkinError, match=r"^ee: .*'j2' with lower == upper == 0.5"):
-        jk.load(_urdf(0.5, 0.5), ee="l3")
+def test_locked_urdf_joints_load_and_reversed_limits_are_refused():
+    # lower == upper (MuJoCo would load it unlimited): the joint is locked at that value,
+    # and IK keeps it there
+    locked = jk.load(_urdf(0.5, 0.5), ee="l3")
+    np.testing.assert_array_equal(np.asarray(locked.limits)[1], [0.5, 0.5])
+    goal = jk.end_effector(locked, np.array([0.3, 0.5, -0.4]))
+    res = jk.ik(locked, goal[:3, 3], restarts=2)
+    assert bool(res.success) and float(res.q[1]) == 0.5
     with pytest.raises(jk.JaxkinError, match=r"^ee: joint 'j2' has lower limit 1.0 > upper"):
         jk.load(_urdf(1, -1), ee="l3")
     assert jk.load(_urdf(1, -1), ee="l1").joint_names == ("j1",)  # off the path

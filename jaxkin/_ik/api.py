@@ -13,7 +13,8 @@ from .. import _validate as v
 from .._errors import JaxkinError
 from .._model.chain import check_chain
 from . import config, fused
-from .residual import within
+from .parts import solve_parts
+from .residual import Goal, within
 from .result import IKResult
 from .seeds import default_q0
 from .solve import Options, solve_batch
@@ -133,6 +134,8 @@ def ik(
     step=None,
     limits=True,
     chunk_size=None,
+    weights=None,
+    active=None,
 ) -> IKResult:
     """Inverse kinematics of the end effector, batched over targets.
 
@@ -163,6 +166,18 @@ def ik(
       bit for bit, as one call: a target's seeds are drawn by its index in the whole
       batch, and the solver sums in order, so its rounding does not depend on the chunk.
 
+    - `weights`: (..., m) per residual row, or for a tree (..., k, m) per end effector
+      (m = 3 or 6 for spatial position or pose targets: x, y, z, then rotation about x,
+      y, z; planar 2 or 3), non-negative, broadcast against the batch; traced (new
+      values do not recompile). The solver minimizes the weighted errors; for pose
+      targets the rows are taken in the target's frame (a tool whose spin about its z
+      axis is free: weight 0 on the last row). A zero weight frees that axis: it is not
+      judged by `tol`, `success`, `pos_error` or `rot_error`. Default: all 1 (world-frame
+      rows, as without weights).
+    - `active`: (n,) bool, traced: joints marked False stay exactly at `q0` (their seeds
+      too); the others solve. A joint whose lower and upper limits are equal is locked at
+      that value anyway.
+
     **On a GPU:** LM on a spatial chain runs as one fused kernel (`jaxkin._ik.fused`):
     every seed of every target is solved side by side and the first converged seed (in
     the order q0, then the random seeds) is kept, so `iterations` counts all seeds. The
@@ -173,7 +188,8 @@ def ik(
     compiles in seconds, runs 3.5 to 13x slower on an H100; bench/README.md).
 
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
-    `pos_error` (m), `rot_error` (rad) and `iterations`. An unreachable target gives the
+    `pos_error` (m), `rot_error` (rad) ((..., k) for a tree's k end effectors),
+    `iterations` and `status` (a `jk.IKStatus` code). An unreachable target gives the
     closest configuration found with `success=False`; a NaN or inf target gives
     `success=False` and finite `q`.
 
@@ -207,6 +223,12 @@ def ik(
     inside the rule, and is not supported.
     """
     check_chain(chain)
+    if len(chain.parts()) > 1:  # a tree whose end effectors share no joint
+        return solve_parts(
+            ik, chain, target, q0, method=method, restarts=restarts, key=key, tol=tol,
+            max_iters=max_iters, step=step, limits=limits, chunk_size=chunk_size,
+            weights=weights, active=active,
+        )  # fmt: skip
     if method not in METHODS:
         raise JaxkinError(f"method: expected one of {METHODS}, got {method!r}")
     target = v.as_float(target, "target")
@@ -229,8 +251,17 @@ def ik(
     key = _parse_key(key)
     if not isinstance(limits, bool | np.bool_):
         raise JaxkinError(f"limits: expected True or False, got {v.describe(limits)}")
+    per_ee = chain.position_dim if kind == "position" else chain.task_dim
+    weights = _parse_weights(weights, batch, chain.ee_shape + (per_ee,))
+    batch = (
+        batch
+        if weights is None
+        else _broadcast(batch, weights.shape[: weights.ndim - 1 - len(chain.ee_shape)], "weights")
+    )
+    active = _parse_active(active, chain.dof)
     chosen = config.current()
-    use_fused = fused.available(method, fixed_step, chain, chosen.kernel)
+    plain = weights is None and active is None
+    use_fused = plain and fused.available(method, fixed_step, chain, chosen.kernel)
     opts = Options(
         method, kind, restarts, bool(limits), fixed_step, config.resolve(chosen, use_fused)
     )
@@ -240,17 +271,24 @@ def ik(
     flat_t = flat_t.reshape((size,) + target.shape[target.ndim - tail :])
     flat_q = jnp.broadcast_to(q0, batch + (chain.dof,)).astype(dt).reshape((size, chain.dof))
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(size))
+    flat_w = None
+    if weights is not None:
+        tail_w = chain.ee_shape + (per_ee,)
+        flat_w = jnp.broadcast_to(weights, batch + tail_w).astype(dt)
+        flat_w = flat_w.reshape((size, int(np.prod(tail_w))))
     q, pos, rot, its = solve_batch(
-        opts, chain, flat_t, flat_q, keys,
+        opts, chain, Goal(flat_t, flat_w), flat_q, keys,
         jnp.asarray(tol_pos, dt), jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
-        jnp.asarray(step if fixed_step else 0.0, dt), chunk_size,
+        jnp.asarray(step if fixed_step else 0.0, dt), chunk_size, active,
     )  # fmt: skip
     success = within(chain, pos, rot, tol_pos, tol_rot)
     if limits:
         lim = chain.limits.astype(dt)
         success = success & jnp.all((q >= lim[:, 0]) & (q <= lim[:, 1]), -1)
     finite = jnp.all(jnp.isfinite(flat_t), tuple(range(1, flat_t.ndim)))
-    code = ik_status(chain, kind, flat_t, q, success, tol_pos, finite, limits)
+    if flat_w is not None:
+        finite = finite & jnp.all(jnp.isfinite(flat_w), -1)
+    code = ik_status(chain, kind, flat_t, q, success, tol_pos, finite, limits, flat_w)
     q = q.reshape(batch + (chain.dof,))
     return IKResult(
         q=q,
@@ -262,10 +300,44 @@ def ik(
     )
 
 
-def _broadcast(a, b):
+def _broadcast(a, b, name="q0"):
     try:
         return jnp.broadcast_shapes(a, b)
     except ValueError:
         raise JaxkinError(
-            f"q0: batch shape {b} does not broadcast against the target's batch shape {a}"
+            f"{name}: batch shape {b} does not broadcast against the target's batch shape {a}"
         ) from None
+
+
+def _parse_weights(weights, batch, tail):
+    """weights as a float array (..., *tail) with non-negative entries (checked where
+    concrete), or None."""
+    if weights is None:
+        return None
+    weights = v.as_float(weights, "weights")
+    if weights.ndim < len(tail) or tuple(weights.shape[weights.ndim - len(tail) :]) != tail:
+        raise JaxkinError(
+            f"weights: expected shape (..., {', '.join(map(str, tail))}) (one weight per "
+            f"residual row of a target), got shape {tuple(weights.shape)}"
+        )
+    if not v.is_tracer(weights):
+        w = np.asarray(weights)
+        if np.any(w < 0):
+            raise JaxkinError(f"weights: expected non-negative weights, got min {w.min()}")
+    return weights
+
+
+def _parse_active(active, n):
+    """active as an (n,) bool array, or None."""
+    if active is None:
+        return None
+    dtype = getattr(active, "dtype", None)
+    if dtype is None:
+        active = np.asarray(active)
+        dtype = active.dtype
+    if np.dtype(dtype) != np.bool_ or tuple(np.shape(active)) != (n,):
+        raise JaxkinError(
+            f"active: expected ({n},) bools (one per joint: False keeps it at q0), got "
+            f"{v.describe(active)}"
+        )
+    return jnp.asarray(active)

@@ -27,7 +27,7 @@ from .._math.linalg import damped_pinv
 
 
 @partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def implicit_solution(error, limited, chain, target, q, e, converged):
+def implicit_solution(error, limited, chain, target, q, e, converged, active=None):
     """`(q, e)` unchanged, with the implicit derivative of the solution attached.
 
     **Arguments:**
@@ -36,11 +36,12 @@ def implicit_solution(error, limited, chain, target, q, e, converged):
       (target - f(q)), a static function.
     - `limited`: whether the solve kept the joints within `chain.limits` (static).
     - `chain`: the chain, whose float arrays are differentiated.
-    - `target`: (B, ...) flat batch of targets.
+    - `target`: (B, ...) flat batch of targets (a pytree: a `Goal` with its weights).
     - `q`: (B, n) the solver's answers (their own tangents are ignored: pass them
       through `stop_gradient`).
     - `e`: (B, m) the residuals at `q`.
     - `converged`: (B,) bool, the errors are under the tolerance.
+    - `active`: (n,) bool or None: joints that did not move (False) keep a zero derivative.
 
     **Returns:** `(q, e)`. Their tangents: `dq` by the rule of this module; `de = B + A dq`,
     the first-order change of the residual (zero where the linearized condition is
@@ -51,14 +52,16 @@ def implicit_solution(error, limited, chain, target, q, e, converged):
 
 @implicit_solution.defjvp
 def _implicit_jvp(error, limited, primals, tangents):
-    chain, target, q, e, converged = primals
+    chain, target, q, e, converged, active = primals
     dchain, dtarget = tangents[0], tangents[1]
     dt = q.dtype
     n = q.shape[-1]
     # a non-finite target (success=False) gets a zero derivative; its rows are evaluated
     # at a finite stand-in so no NaN enters the linear map (0 * NaN in the transpose)
     ok = jnp.all(jnp.isfinite(e), -1) & jnp.all(jnp.isfinite(q), -1)
-    target = jnp.where(ok.reshape(ok.shape + (1,) * (target.ndim - 1)), target, _stand_in(target))
+    target = jax.tree_util.tree_map(
+        lambda t: jnp.where(ok.reshape(ok.shape + (1,) * (t.ndim - 1)), t, _stand_in(t)), target
+    )
     q = jnp.where(ok[:, None], q, 0.0)
 
     def err(c, t, qq):
@@ -73,7 +76,7 @@ def _implicit_jvp(error, limited, primals, tangents):
 
     a = jax.vmap(column, out_axes=-1)(jnp.eye(n, dtype=dt))  # (B, m, n)
 
-    pinned = jnp.zeros(q.shape, bool)
+    pinned = jnp.zeros(q.shape, bool) if active is None else jnp.broadcast_to(~active, q.shape)
     dq_pin = jnp.zeros_like(q)
     if limited:
         # joints held at a limit by the solver stay there: they move with their limit only
@@ -81,9 +84,12 @@ def _implicit_jvp(error, limited, primals, tangents):
         lim = chain.limits.astype(dt)
         dlim = dchain.limits.astype(dt)
         at_lo, at_hi = q <= lim[:, 0], q >= lim[:, 1]
-        pinned = at_lo | at_hi
+        pinned = pinned | at_lo | at_hi
         dq_pin = jnp.where(at_lo, dlim[:, 0], jnp.where(at_hi, dlim[:, 1], 0.0))
+        if active is not None:
+            dq_pin = jnp.where(active, dq_pin, 0.0)
         b = b + jnp.sum(a * dq_pin[:, None, :], -1)
+    if limited or active is not None:
         a = jnp.where(pinned[:, None, :], 0.0, a)
 
     # damping relative to the mean squared singular value: at machine precision where the

@@ -20,12 +20,13 @@ import jax.numpy as jnp
 
 from .._math.linalg import dot_short, spd_solve
 from . import lm
+from .residual import Goal, residual
 from .residual import converged as within_tol
-from .residual import residual
 
 
-def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
-    """The work queue over items: target (B, ...), seeds (B, S, n) tried in turn.
+def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, active=None):
+    """The work queue over items: target a `Goal` (B, ...), seeds (B, S, n) tried in turn;
+    `active` (n,) bool or None: joints outside it keep their seed's value.
 
     Returns (q (B, n), iterations (B,)); the residuals at q are left to the caller (one
     evaluation of the whole batch, which rounds alike whatever the chunks).
@@ -33,17 +34,31 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
     dt = seeds.dtype
     lo, hi = chain.limits[:, 0].astype(dt), chain.limits[:, 1].astype(dt)
     q0 = seeds[:, 0]
-    project = (lambda q: jnp.clip(q, lo, hi)) if opts.limits else (lambda q: q)
+    if active is not None:
+        # a locked joint (inactive, or lower == upper) gets a zero Jacobian column, so
+        # every step leaves it; an inactive one is not projected either
+        free = (active & (lo < hi))[None, None, :]
+    if opts.limits and active is not None:
+        project = lambda q: jnp.where(active, jnp.clip(q, lo, hi), q)  # noqa: E731
+    elif opts.limits:
+        project = lambda q: jnp.clip(q, lo, hi)  # noqa: E731
+    else:
+        project = lambda q: q  # noqa: E731
     eps = jnp.finfo(dt).eps
     held_by = opts.settings.held_by
 
-    def evaluate(q, target):
-        e, jac = residual(chain, opts.kind, target, q)
+    def evaluate(q, goal):
+        e, jac = residual(chain, opts.kind, goal, q)
         e, jac = e.astype(dt), jac.astype(dt)
+        if active is not None:
+            jac = jnp.where(free, jac, 0.0)
         return e, jac, dot_short(e, e)
 
-    def converged(e):
-        return within_tol(chain, opts.kind, e, tol_pos, tol_rot)
+    def converged(e, goal):
+        return within_tol(chain, opts.kind, e, tol_pos, tol_rot, goal)
+
+    def at(i):  # the goals of the slots' targets (i: (lanes,) in range)
+        return jax.tree_util.tree_map(lambda x: x[i], target)
 
     def first_lam(jac):
         if opts.method == "lm":
@@ -95,11 +110,12 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
     # and run to its end (`lm.stalled` or max_iters): an unreachable target still comes
     # back with the closest configuration.
     size, n_seeds = seeds.shape[:2]
+    target = target if isinstance(target, Goal) else Goal(target)
     progress = opts.method == "lm" and opts.settings.progress
     polish = n_seeds if progress else n_seeds + 1  # beyond every attempt without it
     attempts = n_seeds + progress
     none = attempts  # `win` of a target no attempt has solved yet
-    e_shape, jac_shape, _ = jax.eval_shape(evaluate, q0[:lanes], target[:lanes])
+    e_shape, jac_shape, _ = jax.eval_shape(evaluate, q0[:lanes], at(jnp.arange(lanes)))
     m = e_shape.shape[-1]
     zeros = jnp.zeros(lanes, jnp.int32)
     inf = jnp.full(lanes, jnp.inf, dt)
@@ -125,12 +141,12 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
 
     def body(s):
         idx, k, d = s["idx"], s["k"], s["d"]
-        active = (idx < size) & ~s["load"]
+        running = (idx < size) & ~s["load"]
         safe = jnp.minimum(idx, size - 1)
         # 1. attempts that end: converged, given up, or made moot by a lower seed's answer
-        ok = active & converged(s["e"])
-        moot = active & (k > s["win"][safe])
-        ended = active & (ok | s["stuck"] | (s["it_seed"] >= max_iters) | moot)
+        ok = running & converged(s["e"], at(safe))
+        moot = running & (k > s["win"][safe])
+        ended = running & (ok | s["stuck"] | (s["it_seed"] >= max_iters) | moot)
         solved = ok & ~moot
         failed = ended & ~ok & ~moot
         drop = lambda mask: jnp.where(mask, idx, size)  # noqa: E731  (out of range: dropped)
@@ -165,8 +181,8 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
             due = jnp.zeros_like(ended)
         # 2. free slots: the polish, else the next seed of their sequence, else a new
         # target, else a steal
-        free = s["load"] | ~active | ended
-        own = free & active & ~done & (k + d < jnp.minimum(w, polish))
+        free = s["load"] | ~running | ended
+        own = free & running & ~done & (k + d < jnp.minimum(w, polish))
         k = jnp.where(due, polish, k)
         own = own | due
         need = free & ~own
@@ -199,7 +215,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step):
         if progress:
             start = where(k == polish, fail_q[safe], start)
         q_try = project(jnp.where(fresh[:, None], start, s["q"] + propose(s)))
-        e_try, jac_try, h_try = evaluate(q_try, target[safe])
+        e_try, jac_try, h_try = evaluate(q_try, at(safe))
         if opts.fixed_step:
             better = jnp.isfinite(h_try)  # the course's loop takes every step
         else:

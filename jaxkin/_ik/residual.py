@@ -6,21 +6,88 @@ the end-effector Jacobian and splits them into position and rotation errors.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .._math.linalg import dot_short
 
 
-def residual(chain, kind: str, target, q):
+class Goal(NamedTuple):
+    """What one solve aims at, batched alike (a pytree): the targets, and per residual
+    row a weight or None (unweighted)."""
+
+    target: jax.Array
+    weights: jax.Array | None = None
+
+
+def residual(chain, kind: str, goal, q):
     """The error e = target - f(q) and its Jacobian J, with e(q + dq) ~ e(q) - J dq.
 
-    Batched over leading axes. Planar pose errors wrap the angle to (-pi, pi]; spatial
-    pose errors use the rotation vector log(R_target R^T) (world frame).
+    Batched over leading axes; `goal` a `Goal` (or a bare target). Planar pose errors
+    wrap the angle to (-pi, pi]; spatial pose errors use the rotation vector
+    log(R_target R^T) (world frame). With weights, the rows of a pose target are taken in
+    the target's frame (R_target^T times the position and rotation errors; planar: the
+    position turned by -theta_target) and each row is multiplied by its weight.
     Returns e (..., m) and J (..., m, n), m = 2 | 3 (planar) or 3 | 6 (spatial) per end
     effector.
     """
+    goal = goal if isinstance(goal, Goal) else Goal(goal)
     pose, jac = chain._ee_pose_jacobian(q)
-    return chain.target_error(kind, target, pose), chain.task_jacobian(kind, jac)
+    e = chain.target_error(kind, goal.target, pose)
+    jac = chain.task_jacobian(kind, jac)
+    if goal.weights is None:
+        return e, jac
+    if kind == "pose":
+        e, jac = _target_frame(chain, goal.target, e), _target_frame(chain, goal.target, jac)
+    w = goal.weights.astype(e.dtype)
+    return w * e, w[..., None] * jac
+
+
+def _target_frame(chain, target, rows):
+    """Residual rows (..., m) or Jacobian rows (..., m, n) of pose targets in each
+    target's frame: R^T times every 3-row block (spatial), the position pair turned by
+    -theta (planar)."""
+    batch = target.ndim - len(chain.pose_shape) - len(chain.ee_shape)
+    tail = rows.ndim - batch - 1  # 0: residual rows, 1: Jacobian rows
+    shape = rows.shape
+    per = chain.task_dim
+    k = int(np.prod(chain.ee_shape, dtype=int))
+    lead = shape[: len(shape) - 1 - tail]
+    blocks = rows.reshape(lead + (k, per) + shape[len(shape) - tail :])
+    if chain.pose_shape == (4, 4):
+        rot = target[..., :3, :3].reshape(lead + (k, 3, 3))
+        rt = jnp.swapaxes(rot, -1, -2)
+        parts = [blocks[..., i : i + 3, :] if tail else blocks[..., i : i + 3] for i in (0, 3)]
+        turned = [_apply(rt, p, tail) for p in parts]
+        out = jnp.concatenate(turned, -1 - tail)
+    else:  # planar [x, y, theta]: turn (x, y) by -theta
+        th = target[..., 2].reshape(lead + (k,))
+        c, s_ = jnp.cos(th), jnp.sin(th)
+        if tail:
+            c, s_ = c[..., None], s_[..., None]
+        x, y, r = (blocks[..., i, :] if tail else blocks[..., i] for i in range(3))
+        out = jnp.stack([c * x + s_ * y, -s_ * x + c * y, r], -1 - tail)
+    return out.reshape(shape)
+
+
+def _apply(rt, v, tail):
+    """rt (..., 3, 3) times v (..., 3) or (..., 3, n), as broadcast products."""
+    if tail:
+        return dot_short(rt[..., :, :, None], v[..., None, :, :], -2)
+    return dot_short(rt, v[..., None, :])
+
+
+def unweighted(chain, kind, goal, e):
+    """The residual rows as the tolerance judges them: divided by their weights, zero
+    where a weight is zero (a freed axis is not judged)."""
+    if goal.weights is None:
+        return e
+    w = goal.weights.astype(e.dtype)
+    free = w == 0
+    return jnp.where(free, 0.0, e / jnp.where(free, 1.0, w))
 
 
 def split_errors(chain, kind, e, safe=False):
@@ -44,8 +111,11 @@ def within(chain, pos, rot, tol_pos, tol_rot):
     return jnp.all(ok, tuple(range(ok.ndim - len(chain.ee_shape), ok.ndim)))
 
 
-def converged(chain, kind, e, tol_pos, tol_rot):
-    """(...) bool: the residuals e (..., m) are within the tolerances."""
+def converged(chain, kind, e, tol_pos, tol_rot, goal=None):
+    """(...) bool: the residuals e (..., m) (weighted by `goal`'s weights, if any) are
+    within the tolerances."""
+    if goal is not None:
+        e = unweighted(chain, kind, goal, e)
     return within(chain, *split_errors(chain, kind, e), tol_pos, tol_rot)
 
 
@@ -59,12 +129,12 @@ def _safe_norm(x):
     return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, h)))
 
 
-def _position_error(chain, target, q):
-    return residual(chain, "position", target, q)[0]
+def _position_error(chain, goal, q):
+    return residual(chain, "position", goal, q)[0]
 
 
-def _pose_error(chain, target, q):
-    return residual(chain, "pose", target, q)[0]
+def _pose_error(chain, goal, q):
+    return residual(chain, "pose", goal, q)[0]
 
 
 #: the error function of each target kind, for the implicit derivatives

@@ -22,7 +22,7 @@ from .config import Settings
 from .grad import implicit_solution
 from .plan import plan
 from .queue import queue
-from .residual import ERRORS, residual, split_errors, within
+from .residual import ERRORS, converged, residual, split_errors, unweighted
 from .seeds import seed_box
 
 
@@ -39,9 +39,11 @@ class Options:
     settings: Settings = Settings(plan="cpu", kernel="xla")
 
 
-def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, batch):
-    """Solve a flat batch: target (B, ...), q0 (B, n), keys (B,), a chunk of the `batch`
-    targets of one call (static; the plan's seeds side by side depend on it).
+def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, batch,
+          active=None):  # fmt: skip
+    """Solve a flat batch: target a `Goal` (B, ...), q0 (B, n), keys (B,), a chunk of the
+    `batch` targets of one call (static; the plan's seeds side by side depend on it);
+    `active` (n,) bool or None: the joints that move (the others keep q0's values).
 
     Returns (q (B, n), iterations (B,)).
     """
@@ -51,13 +53,15 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
         box_lo, box_hi = (b.astype(dt) for b in seed_box(chain))
         draw = lambda k: jax.random.uniform(k, (opts.restarts, n), dt, box_lo, box_hi)  # noqa: E731
         seeds = jnp.concatenate([q0[:, None], jax.vmap(draw)(keys)], 1)  # (B, K+1, n)
+        if active is not None:
+            seeds = jnp.where(active, seeds, q0[:, None])
     else:
         seeds = q0[:, None]
     size, n_seeds = seeds.shape[:2]
     if opts.settings.kernel == "fused":  # every seed of every target an item of one kernel
         interpret = jax.default_backend() == "cpu"  # the tests' way to run it
         q, e, its = fused.solve(
-            opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=interpret
+            opts, chain, target.target, seeds, tol_pos, tol_rot, max_iters, interpret=interpret
         )
         return pick(chain, opts, q, e, its, tol_pos, tol_rot)
     groups, lanes = plan(opts.settings, size, n_seeds, batch)
@@ -68,20 +72,22 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
         fill = jnp.repeat(seeds[:, -1:], groups * per - n_seeds, 1)
         seeds = jnp.concatenate([seeds, fill], 1).reshape(size, per, groups, n)
         seeds = seeds.transpose(0, 2, 1, 3).reshape(size * groups, per, n)
-        target = jnp.repeat(target, groups, 0)
-    q, its = queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step)
+        target = jax.tree_util.tree_map(lambda x: jnp.repeat(x, groups, 0), target)
+    q, its = queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, active)
     if groups == 1:
         return q, its
     e = residual(chain, opts.kind, target, q)[0].astype(dt)
     q, e, its = (x.reshape((size, groups) + x.shape[1:]) for x in (q, e, its))
-    return pick(chain, opts, q, e, its, tol_pos, tol_rot)
+    goal = jax.tree_util.tree_map(lambda x: x.reshape((size, groups) + x.shape[1:]), target)
+    return pick(chain, opts, q, e, its, tol_pos, tol_rot, goal)
 
 
-def pick(chain, opts, q, e, its, tol_pos, tol_rot):
+def pick(chain, opts, q, e, its, tol_pos, tol_rot, goal=None):
     """Per target, the first attempt that converged, else the one of least cost:
-    q (B, G, n), e (B, G, m), its (B, G) -> (q (B, n), its (B,))."""
+    q (B, G, n), e (B, G, m) (weighted by `goal` (B, G, ...), if any), its (B, G) ->
+    (q (B, n), its (B,))."""
     size = q.shape[0]
-    ok = within(chain, *split_errors(chain, opts.kind, e), tol_pos, tol_rot)
+    ok = converged(chain, opts.kind, e, tol_pos, tol_rot, goal)
     cost = jnp.where(ok, -1.0, dot_short(e, e))
     best = jnp.argmin(jnp.where(jnp.isnan(cost), jnp.inf, cost), 1)
     pick = lambda x: jnp.take_along_axis(x, best.reshape((size, 1) + (1,) * (x.ndim - 2)), 1)[:, 0]  # noqa: E731
@@ -89,9 +95,11 @@ def pick(chain, opts, q, e, its, tol_pos, tol_rot):
 
 
 @partial(jax.jit, static_argnames=("opts", "chunk_size"))
-def solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size):
+def solve_batch(
+    opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size, active=None
+):
     """`solve` over devices and chunks; the answers carry the implicit derivative of
-    `jaxkin._ik.grad`.
+    `jaxkin._ik.grad`. `target`: a `Goal` (B, ...).
 
     Returns (q (B, n), pos_error (B, *ee_shape), rot_error (B, *ee_shape), iterations (B,)).
     """
@@ -99,23 +107,25 @@ def solve_batch(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step
     sg = jax.lax.stop_gradient
     q, its = _solve_chunks(
         opts, sg(chain), sg(target), sg(q0), keys, sg(tol_pos), sg(tol_rot), max_iters,
-        sg(step), chunk_size,
+        sg(step), chunk_size, active,
     )  # fmt: skip
     # the residuals at the answers, of the whole batch at once: the same rounding whatever
     # the chunks (inside the solver's loop, XLA may split a computation into kernels that
     # round apart)
     e = ERRORS[opts.kind](sg(chain), sg(target), q).astype(q.dtype)
-    converged = within(chain, *split_errors(chain, opts.kind, e), tol_pos, tol_rot)
-    q, e = implicit_solution(ERRORS[opts.kind], opts.limits, chain, target, q, e, converged)
-    pos, rot = split_errors(chain, opts.kind, e, safe=True)
+    ok = converged(chain, opts.kind, e, tol_pos, tol_rot, target)
+    q, e = implicit_solution(ERRORS[opts.kind], opts.limits, chain, target, q, e, ok, active)
+    pos, rot = split_errors(chain, opts.kind, unweighted(chain, opts.kind, target, e), safe=True)
     return q, pos, rot, its
 
 
-def _solve_chunks(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size):
+def _solve_chunks(
+    opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size, active
+):
     size = q0.shape[0]
     solve_one = partial(
         solve, opts, chain, tol_pos=tol_pos, tol_rot=tol_rot, max_iters=max_iters, step=step,
-        batch=size,
+        batch=size, active=active,
     )  # fmt: skip
     # One work queue per device (when the batch divides): the queue takes its next target
     # by index, so one queue over a batch laid across devices (jk.shard_batch) would make
@@ -128,7 +138,8 @@ def _solve_chunks(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, st
         groups = 1
 
         def blocks(*parts):
-            return tuple(out[None] for out in solve_one(*(p[0] for p in parts)))
+            first = jax.tree_util.tree_map(lambda p: p[0], parts)
+            return tuple(out[None] for out in solve_one(*first))
 
     return _solve_blocks(blocks, groups, target, q0, keys, chunk_size)
 
@@ -154,9 +165,9 @@ def _solve_blocks(solve, groups, target, q0, keys, chunk_size):
         x = jnp.swapaxes(x, 0, 1).reshape((groups, chunks * c) + x.shape[3:])[:, :per]
         return x.reshape((size,) + x.shape[2:])
 
-    parts = (split(target), split(q0), split(keys))
+    parts = jax.tree_util.tree_map(split, (target, q0, keys))
     if chunks == 1:
-        out = tuple(o[None] for o in solve(*(p[0] for p in parts)))
+        out = tuple(o[None] for o in solve(*jax.tree_util.tree_map(lambda p: p[0], parts)))
     else:
         out = jax.lax.map(lambda a: solve(*a), parts)
     return tuple(join(x) for x in out)

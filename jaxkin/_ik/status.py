@@ -13,6 +13,7 @@ from __future__ import annotations
 import enum
 
 import jax.numpy as jnp
+import numpy as np
 
 
 class IKStatus(enum.IntEnum):
@@ -30,15 +31,21 @@ class IKStatus(enum.IntEnum):
     NONFINITE = 4
 
 
-def status(chain, kind, target, q, success, tol_pos, finite, limits):
+def status(chain, kind, target, q, success, tol_pos, finite, limits, weights=None):
     """(...) int8 codes of flat answers: target (B, ...), q (B, n), success (B,),
     `finite` (B,) whether the target's entries are finite; `limits`: whether the solve
-    kept the joints within their limits."""
+    kept the joints within their limits; `weights` (B, m) or None (a target with a freed
+    position axis is never called beyond reach)."""
     anchor, radius = chain.reach_bound()
     pos = chain.position(target) if kind == "pose" else target
     gap = jnp.sqrt(jnp.sum((pos - anchor.astype(pos.dtype)) ** 2, -1))
     far = gap > radius.astype(pos.dtype) + tol_pos  # (B, *ee_shape)
     far = jnp.any(far, tuple(range(1, far.ndim)))
+    if weights is not None:
+        per_ee = chain.position_dim if kind == "position" else chain.task_dim
+        k = int(np.prod(chain.ee_shape, dtype=int))
+        per = weights.reshape(weights.shape[:1] + (k, per_ee))
+        far = far & jnp.all(per[..., : chain.position_dim] > 0, (1, 2))
     code = jnp.full(success.shape, IKStatus.STALLED, jnp.int8)
     if limits:
         lim = chain.limits.astype(q.dtype)

@@ -145,19 +145,25 @@ def _coupled(model) -> dict[int, int]:
 
 
 def _check_joint(jname: str, ranges):
-    """Raise for a path joint whose URDF limits are locked or reversed."""
+    """Raise for a path joint whose URDF limits are reversed."""
     if jname in ranges:
         lower, upper = ranges[jname]
-        if lower == upper:
-            raise JaxkinError(
-                f"ee: the path crosses joint {jname!r} with lower == upper == {lower} (a "
-                "locked joint); locked joints are not supported yet (make it a fixed joint)"
-            )
         if lower > upper:
             raise JaxkinError(
                 f"ee: joint {jname!r} has lower limit {lower} > upper limit {upper}; "
                 "expected lower < upper"
             )
+
+
+def _joint_limits(model, j: int, jname: str, ranges) -> np.ndarray:
+    """(2,) the limits of joint j: the file's range, +-inf where unlimited. A URDF joint
+    with lower == upper (which MuJoCo loads as unlimited) is locked at that value: IK
+    keeps it there."""
+    if jname in ranges and ranges[jname][0] == ranges[jname][1]:
+        return np.asarray(ranges[jname], dtype=np.float64)
+    if model.jnt_limited[j]:
+        return np.asarray(model.jnt_range[j], dtype=np.float64)
+    return np.array([-np.inf, np.inf])
 
 
 def _names(model, objtype, count) -> list[str | None]:
@@ -223,7 +229,7 @@ def load(path_or_xml, *, ee, base=None, floating_base=False):
     **Raises:** `JaxkinError` for an unknown name (the message lists those that exist), a
     name that is not a string, a repeated name, a `base` that is not an ancestor of
     `ee`, ball joints on the path, free joints without `floating_base`, a joint coupled
-    by a non-linear polynomial, a locked joint (URDF ``lower == upper``), a URDF joint
+    by a non-linear polynomial, a URDF joint
     with ``lower > upper``, a path without joints, and the source errors of
     `compile_model`.
     """
@@ -303,10 +309,7 @@ def load(path_or_xml, *, ee, base=None, floating_base=False):
             acc = _translate(-anchor)
             axes.append(np.asarray(model.jnt_axis[j], dtype=np.float64))
             refs.append(float(model.qpos0[model.jnt_qposadr[j]]))
-            if model.jnt_limited[j]:
-                limits.append(np.asarray(model.jnt_range[j], dtype=np.float64))
-            else:
-                limits.append(np.array([-np.inf, np.inf]))
+            limits.append(_joint_limits(model, j, jname, ranges))
             letters.append(kinds[jtype])
             jnames.append(jname)
             fbodies.append(_body_label(bodies, b))

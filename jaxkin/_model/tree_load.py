@@ -7,7 +7,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import JaxkinError
-from .load import _body_label, _check_joint, _named, _names, _quat_to_mat, _transform, _translate
+from .load import (
+    _body_label,
+    _check_joint,
+    _joint_limits,
+    _named,
+    _names,
+    _quat_to_mat,
+    _transform,
+    _translate,
+)
 from .tree import SpatialTree
 
 #: a floating base's six tree joints: (name suffix, letter, world axis).
@@ -166,7 +175,7 @@ def build_tree(model, ees, base_body, *, ranges, floating_base, source, serial):
         _check_joint(jname, ranges)
         letters.append("R" if jtype == hinge else "P")
         names.append(jname)
-        limits.append(model.jnt_range[j] if model.jnt_limited[j] else [-np.inf, np.inf])
+        limits.append(_joint_limits(model, j, jname, ranges))
     if not letters:
         raise JaxkinError(
             f"ee: no hinge or slide joint between {base_name!r} and {[e[0] for e in ees]}"
