@@ -246,7 +246,8 @@ def _check_05(out: str):
 
 
 def _check_06(out: str):
-    """Both grippers of Baxter at their targets, by C MuJoCo's fk of the printed q."""
+    """Both grippers of Baxter at their targets, by C MuJoCo's fk of the printed q: the
+    left one's whole pose, the right one's position and z axis (its spin is free)."""
     from oracles import PANDA, MjFk, rotation_angle
 
     from jaxkin._model.load import compile_model
@@ -257,10 +258,14 @@ def _check_06(out: str):
     targets = _array(out, "targets (2, 4, 4):").reshape(2, 4, 4)
     q = _array(out, "q (rad):")
     assert "success: True" in out and q.shape == (14,)
+    assert "left_w2 stayed at q0: True" in out
     for i, ee in enumerate(("left_gripper", "right_gripper")):
         pose = MjFk(model, names, ee)(q)
         assert np.linalg.norm(pose[:3, 3] - targets[i, :3, 3]) < 1e-4, ee
-        assert rotation_angle(pose[:3, :3], targets[i, :3, :3]) < 1e-4, ee
+        if i == 0:
+            assert rotation_angle(pose[:3, :3], targets[i, :3, :3]) < 1e-4, ee
+        else:
+            assert np.arccos(min(1.0, pose[:3, 2] @ targets[i, :3, 2])) < 1e-4, ee
     reached = _array(out, "gripper positions reached (m):").reshape(2, 3)
     np.testing.assert_allclose(reached, targets[:, :3, 3], rtol=0, atol=1e-4)
 

@@ -127,7 +127,7 @@ def test_ik_legacy_key_shares_the_compile():
     jk.ik(_planar(), target, q0, key=jax.random.key(3), **IK_OPTS)
     with compile_events() as seen:
         jax.block_until_ready(jk.ik(_planar(), target, q0, key=jax.random.PRNGKey(3), **IK_OPTS))
-    assert [e for e in seen if "_solve_batch" in e[1]] == [], seen
+    assert [e for e in seen if e[1] in ("_run", "jit(_run)")] == [], seen
 
 
 def test_same_key_same_answers():

@@ -225,8 +225,9 @@ def test_per_end_effector_and_per_joint_arguments_are_split():
         seen.append((sub.ee_names, target.shape, None if q0 is None else q0.shape, kw))
         n, k = sub.dof, len(sub.ee_names)
         zeros = jnp.zeros(target.shape[:-3] + (k,))
-        return IKResult(jnp.zeros(target.shape[:-3] + (n,)), zeros == 0, zeros, zeros,
-                        jnp.zeros(target.shape[:-3], jnp.int32))  # fmt: skip
+        batch = target.shape[:-3]
+        return IKResult(jnp.zeros(batch + (n,)), zeros == 0, zeros, zeros,
+                        jnp.zeros(batch, jnp.int32), jnp.zeros(batch, jnp.int8))  # fmt: skip
 
     weights = np.arange(3 * 6.0).reshape(3, 6)
     active = np.arange(14) % 2 == 0

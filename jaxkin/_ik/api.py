@@ -5,6 +5,9 @@ The argument checks and the options are here; the solve is `jaxkin._ik.solve`.
 
 from __future__ import annotations
 
+import functools
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -66,6 +69,14 @@ def _parse_step(step, method):
     if v.is_tracer(step) or not np.isfinite(value) or not value > 0:
         raise JaxkinError(f"step: expected a positive finite number (a step size), got {step!r}")
     return value
+
+
+@functools.cache
+def _default_key():
+    """jax.random.key(0), made once and concretely, also when first asked for under an
+    outer trace (a later first call compiles no op for it)."""
+    with jax.ensure_compile_time_eval():
+        return jax.random.key(0)
 
 
 def _parse_key(key):
@@ -235,29 +246,26 @@ def ik(
     kind, tail = chain.target_kind(target)
     chain.check_target(target, kind)
     batch = target.shape[: target.ndim - tail]
-    if q0 is None:
-        q0 = default_q0(chain)
-    q0 = v.joint_config(chain, q0, "q0")
-    v.check_finite(q0, "q0")
-    batch = _broadcast(batch, q0.shape[:-1])
+    if q0 is not None:
+        q0 = v.joint_config(chain, q0, "q0")
+        v.check_finite(q0, "q0")
+        batch = _broadcast(batch, q0.shape[:-1])
     restarts = _positive_int(restarts, "restarts", minimum=0)
     max_iters = _parse_max_iters(max_iters, method, restarts)
     if chunk_size is not None:
         chunk_size = _positive_int(chunk_size, "chunk_size")
-    dt = jnp.result_type(target, q0, chain.limits)
+    dt = jnp.result_type(target, chain.limits, *(() if q0 is None else (q0,)))
     tol_pos, tol_rot = _parse_tol(tol, method, dt)
     step = _parse_step(step, method)
     fixed_step = step is not None
-    key = _parse_key(key)
+    key = _default_key() if key is None else _parse_key(key)
     if not isinstance(limits, bool | np.bool_):
         raise JaxkinError(f"limits: expected True or False, got {v.describe(limits)}")
     per_ee = chain.position_dim if kind == "position" else chain.task_dim
     weights = _parse_weights(weights, batch, chain.ee_shape + (per_ee,))
-    batch = (
-        batch
-        if weights is None
-        else _broadcast(batch, weights.shape[: weights.ndim - 1 - len(chain.ee_shape)], "weights")
-    )
+    if weights is not None:
+        w_batch = weights.shape[: weights.ndim - 1 - len(chain.ee_shape)]
+        batch = _broadcast(batch, w_batch, "weights")
     active = _parse_active(active, chain.dof)
     chosen = config.current()
     plain = weights is None and active is None
@@ -265,33 +273,47 @@ def ik(
     opts = Options(
         method, kind, restarts, bool(limits), fixed_step, config.resolve(chosen, use_fused)
     )
+    return _run(
+        opts, chain, target, q0, weights, key, jnp.asarray(tol_pos, dt),
+        jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
+        jnp.asarray(step if fixed_step else 0.0, dt), active, chunk_size=chunk_size,
+        batch=batch, tail=tail,
+    )  # fmt: skip
 
+
+@partial(jax.jit, static_argnames=("opts", "chunk_size", "batch", "tail"))
+def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active, *,
+         chunk_size, batch, tail):  # fmt: skip
+    """The solve of checked arguments as one program (no eager operation left to compile
+    op by op on a first call): the batch flattened, `solve_batch`, `success` and
+    `status`, the `IKResult` in the batch's shape."""
+    dt = tol_pos.dtype
+    if q0 is None:
+        q0 = default_q0(chain)
     size = int(np.prod(batch, dtype=np.int64))
-    flat_t = jnp.broadcast_to(target, batch + target.shape[target.ndim - tail :]).astype(dt)
-    flat_t = flat_t.reshape((size,) + target.shape[target.ndim - tail :])
+    one = target.shape[target.ndim - tail :]
+    flat_t = jnp.broadcast_to(target, batch + one).astype(dt).reshape((size,) + one)
     flat_q = jnp.broadcast_to(q0, batch + (chain.dof,)).astype(dt).reshape((size, chain.dof))
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(size))
     flat_w = None
     if weights is not None:
-        tail_w = chain.ee_shape + (per_ee,)
+        tail_w = weights.shape[weights.ndim - 1 - len(chain.ee_shape) :]
         flat_w = jnp.broadcast_to(weights, batch + tail_w).astype(dt)
         flat_w = flat_w.reshape((size, int(np.prod(tail_w))))
     q, pos, rot, its = solve_batch(
-        opts, chain, Goal(flat_t, flat_w), flat_q, keys,
-        jnp.asarray(tol_pos, dt), jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
-        jnp.asarray(step if fixed_step else 0.0, dt), chunk_size, active,
+        opts, chain, Goal(flat_t, flat_w), flat_q, keys, tol_pos, tol_rot, max_iters, step,
+        chunk_size, active,
     )  # fmt: skip
     success = within(chain, pos, rot, tol_pos, tol_rot)
-    if limits:
+    if opts.limits:
         lim = chain.limits.astype(dt)
         success = success & jnp.all((q >= lim[:, 0]) & (q <= lim[:, 1]), -1)
     finite = jnp.all(jnp.isfinite(flat_t), tuple(range(1, flat_t.ndim)))
     if flat_w is not None:
         finite = finite & jnp.all(jnp.isfinite(flat_w), -1)
-    code = ik_status(chain, kind, flat_t, q, success, tol_pos, finite, limits, flat_w)
-    q = q.reshape(batch + (chain.dof,))
+    code = ik_status(opts, chain, flat_t, q, success, tol_pos, finite, flat_w)
     return IKResult(
-        q=q,
+        q=q.reshape(batch + (chain.dof,)),
         success=success.reshape(batch),
         pos_error=pos.reshape(batch + chain.ee_shape),
         rot_error=rot.reshape(batch + chain.ee_shape),

@@ -31,11 +31,12 @@ class IKStatus(enum.IntEnum):
     NONFINITE = 4
 
 
-def status(chain, kind, target, q, success, tol_pos, finite, limits, weights=None):
-    """(...) int8 codes of flat answers: target (B, ...), q (B, n), success (B,),
-    `finite` (B,) whether the target's entries are finite; `limits`: whether the solve
-    kept the joints within their limits; `weights` (B, m) or None (a target with a freed
-    position axis is never called beyond reach)."""
+def status(opts, chain, target, q, success, tol_pos, finite, weights=None):
+    """(...) int8 codes of flat answers of a solve with options `opts`
+    (`jaxkin._ik.solve.Options`): target (B, ...), q (B, n), success (B,), `finite` (B,)
+    whether the target's entries are finite; `weights` (B, m) or None (a target with a
+    freed position axis is never called beyond reach)."""
+    kind, limits = opts.kind, opts.limits
     anchor, radius = chain.reach_bound()
     pos = chain.position(target) if kind == "pose" else target
     gap = jnp.sqrt(jnp.sum((pos - anchor.astype(pos.dtype)) ** 2, -1))
