@@ -168,7 +168,7 @@ def solved(arm5):
             _consts(arm5), arm5.joints, "pose", True, _target_entries(t, "pose"), _columns(q0)
         )
     )(poses, q0)
-    with settings(progress=False):  # every attempt to its end, as the kernel's items
+    with settings(progress=False, held_by="step"):  # as the kernel's items: to their ends
         xla = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50)
     return poses, q0, np.stack(q, -1), np.stack(e, -1), np.asarray(its), xla
 

@@ -19,7 +19,7 @@ from . import config, fused
 from .parts import solve_parts
 from .residual import Goal, within
 from .result import IKResult
-from .seeds import default_q0
+from .seeds import default_q0, target_words
 from .solve import Options, solve_batch
 from .status import status as ik_status
 
@@ -92,7 +92,7 @@ def _parse_key(key):
         batch = shape if typed else shape[:-1]
         raise JaxkinError(
             f"key: expected one jax.random key, got a batch of keys of shape {batch} (the "
-            "seeds of target i come from jax.random.fold_in(key, i))"
+            "seeds of target i come from the key and i)"
         )
     if legacy:
         # a legacy jax.random.PRNGKey: as a typed key, so both kinds share one compile
@@ -294,7 +294,7 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
     one = target.shape[target.ndim - tail :]
     flat_t = jnp.broadcast_to(target, batch + one).astype(dt).reshape((size,) + one)
     flat_q = jnp.broadcast_to(q0, batch + (chain.dof,)).astype(dt).reshape((size, chain.dof))
-    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(size))
+    keys = target_words(key, jnp.arange(size))  # a target's seeds: its index and the key
     flat_w = None
     if weights is not None:
         tail_w = weights.shape[weights.ndim - 1 - len(chain.ee_shape) :]

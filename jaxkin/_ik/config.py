@@ -37,8 +37,10 @@ class Settings:
             Panda's solver took ~90 us at 2000 slots and ~310 us at 66000;
             bench/README.md, "On a GPU").
         held_by: what the active set at the joint limits tests: the LM step ("step") or
-            the descent direction J^T e ("gradient": one solve less per iteration,
-            slightly lower success on the CPU; bench/README.md). An experiment.
+            the descent direction J^T e ("gradient": one solve less per iteration); None:
+            "gradient" for the XLA queue (1000 targets, restarts=32, 2-core Xeon: Panda
+            81 against 93 ms, UR5 79 against 93 ms, the same success, 1 s less to
+            compile), "step" for the fused GPU kernel (measured there).
         kernel: "fused" (the GPU kernel of `jaxkin._ik.fused`; interpreted by Pallas on
             a CPU, for the tests) or "xla" (the work queue); None: fused where it
             applies (LM on a spatial chain on one CUDA GPU of capability >= 8.0).
@@ -51,7 +53,7 @@ class Settings:
 
     plan: str | None = None
     wide: int = 1 << 17
-    held_by: str = "step"
+    held_by: str | None = None
     kernel: str | None = None
     block: int = 128
     warps: int = 4
@@ -104,4 +106,5 @@ def resolve(s: Settings, fused_applies: bool) -> Settings:
     fused where `fused_applies` (and not turned off)."""
     plan = s.plan or ("cpu" if jax.default_backend() == "cpu" else "accelerator")
     kernel = "fused" if fused_applies and s.kernel != "xla" else "xla"
-    return dataclasses.replace(s, plan=plan, kernel=kernel)
+    held_by = s.held_by or ("step" if kernel == "fused" else "gradient")
+    return dataclasses.replace(s, plan=plan, kernel=kernel, held_by=held_by)

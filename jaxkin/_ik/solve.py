@@ -23,7 +23,7 @@ from .grad import implicit_solution
 from .plan import plan
 from .queue import queue
 from .residual import ERRORS, converged, residual, split_errors, unweighted
-from .seeds import seed_box
+from .seeds import draw, seed_box
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,8 +51,8 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
     dt = q0.dtype
     if opts.restarts:
         box_lo, box_hi = (b.astype(dt) for b in seed_box(chain))
-        draw = lambda k: jax.random.uniform(k, (opts.restarts, n), dt, box_lo, box_hi)  # noqa: E731
-        seeds = jnp.concatenate([q0[:, None], jax.vmap(draw)(keys)], 1)  # (B, K+1, n)
+        drawn = draw(keys, opts.restarts, box_lo, box_hi)
+        seeds = jnp.concatenate([q0[:, None], drawn], 1)  # (B, K+1, n)
         if active is not None:
             seeds = jnp.where(active, seeds, q0[:, None])
     else:
