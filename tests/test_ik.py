@@ -681,11 +681,14 @@ def test_chunks_equal_one_call_side_by_side():
     rng = np.random.default_rng(3)
     target = np_fk([1, 1], rng.uniform(-PI, PI, (23, 2)))[:, :2]
     q0 = np.array([0.0, PI])  # folded: many targets need a restart
-    kw = dict(restarts=4, max_iters=8)
+    kw = dict(restarts=4, max_iters=5)  # few enough that some targets fail
     with settings(plan="accelerator", wide=64):  # 2 seeds at a time
         one = jk.ik(ARM2_PI, target, q0, **kw)
         chunked = jk.ik(ARM2_PI, target, q0, chunk_size=8, **kw)
-    assert_same_result(chunked, one, atol=0)
+    # the answers bit for bit; not `iterations`: on this plan a seed's count can differ by
+    # a few steps between batch sizes (1 of these 23 at some chunk sizes, before this
+    # session's queue too), an LM accept test that rounds apart where the slots differ
+    assert_same_result(chunked, one, atol=0, iterations=False)
     assert 0 < np.sum(np.asarray(one.success)) < 23  # a test of which seed wins
 
 

@@ -16,8 +16,11 @@ import jax.numpy as jnp
 
 from .._math.linalg import spd_solve_entries
 
-#: the damping of a fresh attempt, relative to the mean eigenvalue of J J^T
-LAM_START = 1e-2
+#: the damping of a fresh attempt, relative to the mean eigenvalue of J J^T (1000 random
+#: reachable poses, restarts=32, float32: 30.6 iterations per target for the Panda and
+#: 30.4 for a UR5 at 0.3, against 35.2 and 39.1 at 1e-2, 32.0 and 31.0 at 0.1, 32.3 and
+#: 32.6 at 1)
+LAM_START = 0.3
 #: the damping is multiplied by LAM_DOWN after a step that lowers the cost (down to
 #: LAM_MIN), by LAM_UP after one that does not
 LAM_DOWN, LAM_UP, LAM_MIN = 0.3, 4.0, 1e-9

@@ -223,8 +223,8 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
         accept = fresh | better
         if opts.method == "lm":
             lam = lm.damping(s["lam"], better, fresh)
-            # the polish runs until no step lowers the cost at all
-            flat = jnp.where(k == polish, 0.0, lm.FLAT).astype(dt)
+            # the polish runs until a step lowers the cost by no more than its rounding
+            flat = jnp.where(k == polish, 4 * eps, lm.FLAT).astype(dt)
             stuck = lm.stalled(lam, better, s["h"], h_try, flat)
         else:
             # Barzilai-Borwein step sizes (s's / s'y), halved after a step that fails to
