@@ -289,23 +289,33 @@ def test_used_only_where_it_applies(arm5, monkeypatch):
 
 def test_vmap_and_grad_through_the_kernel(arm5, monkeypatch):
     """Under jax.vmap the kernel gives the batch's answers; jax.grad differentiates the
-    solution implicitly, as the XLA solver's (the kernel itself is never differentiated)."""
+    solution implicitly, as the XLA solver's (the kernel itself is never differentiated).
+
+    The mapped answers and their gradient come from one program (`jax.value_and_grad` of
+    the vmapped solve): one compile of the interpreted kernel for both."""
     q_star = np.random.default_rng(6).uniform(-1, 1, (6, 5)) * [1, 1, 0.05, 1, 1]
     t = np.asarray(jk.end_effector(arm5, q_star))[:, :3, 3]
 
     def solve(x):
         return jk.ik(arm5, x, restarts=2, max_iters=30)
 
-    def grad():
-        return np.asarray(jax.grad(lambda x: solve(x).q.sum())(t[0]))
+    def mapped_and_grad():
+        """(vmapped answers (6, n), d sum(q) / d t (6, 3)), each target's on its own."""
+
+        def loss(x):
+            q = jax.vmap(solve)(x).q
+            return q.sum(), q
+
+        (_, q), g = jax.value_and_grad(loss, has_aux=True)(t)
+        return np.asarray(q), np.asarray(g)
 
     with settings(kernel="fused"):
-        batch, mapped = solve(t), jax.vmap(solve)(t)
+        batch = solve(t)
+        mapped, fused = mapped_and_grad()
         assert np.all(np.asarray(batch.success))
-        np.testing.assert_array_equal(np.asarray(mapped.q), np.asarray(batch.q))
-        fused = grad()
+        np.testing.assert_array_equal(mapped, np.asarray(batch.q))
     with settings(kernel="xla"):
-        np.testing.assert_allclose(fused, grad(), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(fused, mapped_and_grad()[1], rtol=1e-9, atol=1e-12)
 
 
 def test_kernel_options(arm5, monkeypatch):

@@ -4,8 +4,11 @@ References: the same pipeline run eagerly, one goal set at a time (the jitted an
 vmapped programs must give its numbers), and FK of the IK answer hitting the goals.
 
 Compiles dominate here (an MJX step takes seconds on a CPU): each chain runs one short
-motion (2 waypoints, 0.1 s segments at 100 Hz: T = 21 ticks) in three programs, the
-eager kernel (batch 1), one jit and one jit of vmap (batch 2), each compiled once.
+motion (2 waypoints, 0.5 s segments at 100 Hz: T = 101 ticks) in three programs, the
+eager kernel (batch 1), one jit and one jit of vmap (batch 2), each compiled once. The
+planar arm, T and the batch sizes are test_sim_replay's (its 2R arm, 101 ticks, batch 1
+and 2), so the eager replay kernels compiled here are the ones it uses: one compile each
+in the suite (the kernel's scan length does not change its compile time, only its key).
 """
 
 from pathlib import Path
@@ -18,7 +21,7 @@ import pytest
 import jaxkin as jk
 
 RATE = 100.0
-SEGMENT = 0.1
+SEGMENT = 0.5
 MODELS = Path(__file__).parent / "models"
 
 
@@ -68,7 +71,8 @@ def case(request):
 def eager(case):
     """The pipeline run eagerly, one goal set at a time: (IKResult, Trajectory, Replay)."""
     arm, goals, motion, _ = case
-    return [(*motion(g), jk.sim.replay(arm, motion(g)[1])) for g in goals]
+    runs = [motion(g) for g in goals]
+    return [(res, traj, jk.sim.replay(arm, traj)) for res, traj in runs]
 
 
 def _assert_same(got, want):
