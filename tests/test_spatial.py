@@ -167,9 +167,24 @@ def _mujoco_reference(model, joint_names, ee, base, q, rng):
     return frames, jacs
 
 
+def _structure_only(chain):
+    """The chain with its names (static pytree data, part of every compile key) replaced
+    by ones that depend only on its joint types: chains of one structure share the
+    compiled fk and Jacobians (the geometry is traced), e.g. the four RRPRR cases."""
+    n = chain.dof
+    return dataclasses.replace(
+        chain,
+        joint_names=tuple(f"j{k}" for k in range(n)),
+        frame_bodies=tuple(f"b{k}" for k in range(len(chain.frame_bodies))),
+        ee="ee",
+        base="world",
+        source="shared",
+    )
+
+
 def _evaluate(chain, q, methods=METHODS):
-    # Eager on purpose: the unrolled kernel takes seconds to compile under jit for each
-    # chain, while eager primitives are compiled once per shape and shared by all cases.
+    # fk and Jacobians compile once per structure, dtype and method (`_structure_only`)
+    chain = _structure_only(chain)
     out = {"fk": jk.fk(chain, q)}
     out.update({m: jk.jacobians(chain, q, method=m) for m in methods})
     return out
