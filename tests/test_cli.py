@@ -1,14 +1,18 @@
 """The `jaxkin` command line: `jaxkin demo` output checked against independent formulas.
 
 The demo runs once, in a subprocess (float32, as a user gets it), with its compilation
-cache in a temporary folder. Its summary.md is parsed and every number compared with a
+cache in a temporary folder, started when collection ends (conftest.py) so that it runs
+beside the in-process tests. Its summary.md is parsed and every number compared with a
 closed form computed here in NumPy.
 """
 
 import os
 import re
+import shutil
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,28 +29,41 @@ IMPORTS = (
 )
 
 
+_STARTED: dict = {}
+
+
+def start_early():
+    """({name: Popen}, demo folder, cache folder): this module's subprocesses, started
+    together once (by conftest.py when collection ends, so that they run beside the
+    in-process tests), so that they share the cores."""
+    if not _STARTED:
+        out = Path(tempfile.mkdtemp(prefix="jaxkin-demo-"))
+        cache = Path(tempfile.mkdtemp(prefix="jaxkin-cache-"))
+        env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+        commands = {
+            "demo": ["-m", "jaxkin", "demo", "--quick", "--out", str(out)],
+            "bad_option": ["-m", "jaxkin", "demo", "--no-such-option"],
+            "imports": ["-c", IMPORTS],
+        }
+        started = {
+            name: subprocess.Popen(
+                [sys.executable, *args],
+                cwd=REPO,
+                env={**env, "JAXKIN_CACHE_DIR": str(cache)},
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for name, args in commands.items()
+        }
+        _STARTED["run"] = (started, out, cache)
+    return _STARTED["run"]
+
+
 @pytest.fixture(scope="module")
-def procs(tmp_path_factory):
-    """The subprocesses of this module, started together so that they share the cores."""
-    out = tmp_path_factory.mktemp("demo")
-    cache = tmp_path_factory.mktemp("cache")
-    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
-    commands = {
-        "demo": ["-m", "jaxkin", "demo", "--quick", "--out", str(out)],
-        "bad_option": ["-m", "jaxkin", "demo", "--no-such-option"],
-        "imports": ["-c", IMPORTS],
-    }
-    started = {
-        name: subprocess.Popen(
-            [sys.executable, *args],
-            cwd=REPO,
-            env={**env, "JAXKIN_CACHE_DIR": str(cache)},
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for name, args in commands.items()
-    }
+def procs():
+    """The subprocesses of this module, finished: ({name: CompletedProcess}, out, cache)."""
+    started, out, cache = start_early()
     done = {}
     for name, proc in started.items():
         try:
@@ -55,7 +72,9 @@ def procs(tmp_path_factory):
             proc.kill()
             stdout, stderr = proc.communicate()
         done[name] = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
-    return done, out, cache
+    yield done, out, cache
+    for folder in (out, cache):
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")

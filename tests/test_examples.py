@@ -1,7 +1,8 @@
 """Every examples/*.py and the README's Python snippets run, and print the right numbers.
 
 Each script runs in its own subprocess (float32, as a user runs it; the test session's
-x64 setting does not reach it), all of them at once so that the cores are shared. A
+x64 setting does not reach it), as many at once as there are cores, started when
+collection ends (conftest.py) so that they run beside the in-process tests. A
 script must exit with status 0; scripts with a checker below also have numbers in their
 output compared with an independent reference (closed forms, C MuJoCo). A new example
 should add a checker to `CHECKS`.
@@ -9,8 +10,11 @@ should add a checker to `CHECKS`.
 
 import os
 import re
+import shutil
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -28,10 +32,8 @@ def _readme_snippets() -> str:
     return "\n".join(re.findall(r"```python\n(.*?)```", text, re.S))
 
 
-@pytest.fixture(scope="module")
-def results(tmp_path_factory):
-    """{name: CompletedProcess-like (returncode, stdout, stderr)} for every script."""
-    tmp = tmp_path_factory.mktemp("examples")
+def _run_all(tmp: Path, done: dict) -> None:
+    """Runs every script, `width` at a time, filling `done` {name: CompletedProcess}."""
     readme = tmp / "readme_snippets.py"
     readme.write_text(_readme_snippets(), encoding="utf-8")
     # examples must not depend on the working directory; the README's snippets are
@@ -39,7 +41,7 @@ def results(tmp_path_factory):
     jobs = [(p.name, p, tmp) for p in EXAMPLES] + [("README.md", readme, REPO)]
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
     env["JAXKIN_QUICK"] = "1"  # examples shrink their sizes (each documents how)
-    done, running = {}, []
+    running = []
     width = max(1, os.cpu_count() or 1)
     while jobs or running:
         while jobs and len(running) < width:
@@ -62,7 +64,31 @@ def results(tmp_path_factory):
             err += f"\n[timed out after {TIMEOUT_S} s]"
             proc.returncode = -9
         done[name] = subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
-    return done
+
+
+_STARTED: dict = {}
+
+
+def start_early():
+    """(thread, results, folder): the scripts running in a background thread, started once
+    (by conftest.py when collection ends, so that they run beside the in-process tests)."""
+    if not _STARTED:
+        tmp = Path(tempfile.mkdtemp(prefix="jaxkin-examples-"))
+        done: dict = {}
+        thread = threading.Thread(target=_run_all, args=(tmp, done), daemon=True)
+        thread.start()
+        _STARTED["run"] = (thread, done, tmp)
+    return _STARTED["run"]
+
+
+@pytest.fixture(scope="module")
+def results():
+    """{name: CompletedProcess-like (returncode, stdout, stderr)} for every script."""
+    thread, done, tmp = start_early()
+    thread.join()
+    assert len(done) == len(EXAMPLES) + 1, f"the runner stopped early: only {sorted(done)}"
+    yield done
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _array(text: str, label: str) -> np.ndarray:

@@ -1,7 +1,8 @@
 """`jk.shard_batch`, and fk / jacobians / ik on batches laid across two devices.
 
 The main test process has one CPU device, so the two-device checks run in one
-subprocess with ``--xla_force_host_platform_device_count=2``: it computes every
+subprocess with ``--xla_force_host_platform_device_count=2`` (started when collection
+ends, conftest.py, so that it runs beside the in-process tests): it computes every
 function once on sharded inputs under `jax.jit` and once on one device, and reports
 the differences and the output layouts as JSON. The reference for the IK answers is
 the closed-form forward kinematics of a planar 3R arm, in NumPy. Replay runs only
@@ -90,18 +91,38 @@ print("RESULT " + json.dumps(out))
 """
 
 
+_STARTED: dict = {}
+
+
+def start_early():
+    """The two-device subprocess (a Popen), started once: by conftest.py when collection
+    ends, so that it runs beside the in-process tests."""
+    if not _STARTED:
+        repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        model = os.path.join(repo, "tests", "models", "arm5.xml")
+        script = f"LINKS = {LINKS!r}\nMODEL = {model!r}\n" + TWO_DEVICES
+        env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+        env.pop("JAX_ENABLE_X64", None)
+        _STARTED["proc"] = subprocess.Popen(
+            [sys.executable, "-c", script],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    return _STARTED["proc"]
+
+
 @pytest.fixture(scope="module")
 def two_devices():
-    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    model = os.path.join(repo, "tests", "models", "arm5.xml")
-    script = f"LINKS = {LINKS!r}\nMODEL = {model!r}\n" + TWO_DEVICES
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    env.pop("JAX_ENABLE_X64", None)
-    proc = subprocess.run(
-        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=240
-    )
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert proc.returncode == 0 and lines, proc.stderr[-3000:]
+    proc = start_early()
+    try:
+        stdout, stderr = proc.communicate(timeout=240)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        stdout, stderr = proc.communicate()
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("RESULT ")]
+    assert proc.returncode == 0 and lines, stderr[-3000:]
     return json.loads(lines[-1][len("RESULT ") :])
 
 
