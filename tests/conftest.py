@@ -9,6 +9,16 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 
+def _starts_early(item) -> bool:
+    return getattr(getattr(item, "module", None), "start_early", None) is not None
+
+
+def pytest_collection_modifyitems(items):
+    """The modules that start subprocesses run last (in their order): by the time their
+    fixtures wait for the results, the subprocesses have run beside everything else."""
+    items.sort(key=_starts_early)  # stable: the order within each group is kept
+
+
 def pytest_collection_finish(session):
     """Start the selected modules' subprocesses now (each module's `start_early()`).
 
@@ -19,8 +29,6 @@ def pytest_collection_finish(session):
     """
     started = set()
     for item in session.items:
-        module = getattr(item, "module", None)
-        start = getattr(module, "start_early", None)
-        if start is not None and module not in started:
-            started.add(module)
-            start()
+        if _starts_early(item) and item.module not in started:
+            started.add(item.module)
+            item.module.start_early()
