@@ -27,6 +27,8 @@ def pytest_collection_finish(session):
     instead, and their fixtures only collect the results. `start_early` returns the same
     handle when called again (by its fixture), so a module run alone starts it there.
     """
+    if session.config.option.collectonly:
+        return
     started = set()
     for item in session.items:
         if _starts_early(item) and item.module not in started:
