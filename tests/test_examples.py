@@ -1,8 +1,8 @@
 """Every examples/*.py and the README's Python snippets run, and print the right numbers.
 
 Each script runs in its own subprocess (float32, as a user runs it; the test session's
-x64 setting does not reach it), as many at once as there are cores, started when
-collection ends (conftest.py) so that they run beside the in-process tests. A
+x64 setting does not reach it), one at a time from when collection ends (conftest.py),
+beside the in-process tests, or one per core when this module runs alone. A
 script must exit with status 0; scripts with a checker below also have numbers in their
 output compared with an independent reference (closed forms, C MuJoCo). A new example
 should add a checker to `CHECKS`.
@@ -32,7 +32,7 @@ def _readme_snippets() -> str:
     return "\n".join(re.findall(r"```python\n(.*?)```", text, re.S))
 
 
-def _run_all(tmp: Path, done: dict) -> None:
+def _run_all(tmp: Path, done: dict, width: int) -> None:
     """Runs every script, `width` at a time, filling `done` {name: CompletedProcess}."""
     readme = tmp / "readme_snippets.py"
     readme.write_text(_readme_snippets(), encoding="utf-8")
@@ -42,7 +42,6 @@ def _run_all(tmp: Path, done: dict) -> None:
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
     env["JAXKIN_QUICK"] = "1"  # examples shrink their sizes (each documents how)
     running = []
-    width = max(1, os.cpu_count() or 1)
     while jobs or running:
         while jobs and len(running) < width:
             name, path, cwd = jobs.pop(0)
@@ -69,13 +68,14 @@ def _run_all(tmp: Path, done: dict) -> None:
 _STARTED: dict = {}
 
 
-def start_early():
-    """(thread, results, folder): the scripts running in a background thread, started once
-    (by conftest.py when collection ends, so that they run beside the in-process tests)."""
+def start_early(width=1):
+    """(thread, results, folder): the scripts running in a background thread, `width` at a
+    time, started once: by conftest.py when collection ends, one at a time so that they
+    use the core the in-process tests leave idle, or by the fixture (one per core)."""
     if not _STARTED:
         tmp = Path(tempfile.mkdtemp(prefix="jaxkin-examples-"))
         done: dict = {}
-        thread = threading.Thread(target=_run_all, args=(tmp, done), daemon=True)
+        thread = threading.Thread(target=_run_all, args=(tmp, done, width), daemon=True)
         thread.start()
         _STARTED["run"] = (thread, done, tmp)
     return _STARTED["run"]
@@ -84,7 +84,7 @@ def start_early():
 @pytest.fixture(scope="module")
 def results():
     """{name: CompletedProcess-like (returncode, stdout, stderr)} for every script."""
-    thread, done, tmp = start_early()
+    thread, done, tmp = start_early(width=max(1, os.cpu_count() or 1))
     thread.join()
     assert len(done) == len(EXAMPLES) + 1, f"the runner stopped early: only {sorted(done)}"
     yield done
