@@ -7,3 +7,30 @@ dtype of floating inputs.
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+
+def _starts_early(item) -> bool:
+    return getattr(getattr(item, "module", None), "start_early", None) is not None
+
+
+def pytest_collection_modifyitems(items):
+    """The modules that start subprocesses run last (in their order): by the time their
+    fixtures wait for the results, the subprocesses have run beside everything else."""
+    items.sort(key=_starts_early)  # stable: the order within each group is kept
+
+
+def pytest_collection_finish(session):
+    """Start the selected modules' subprocesses now (each module's `start_early()`).
+
+    XLA compiles on one thread, so while this process compiles the in-process tests one
+    of the two cores would idle; the examples, the demo and the two-device run use it
+    instead, and their fixtures only collect the results. `start_early` returns the same
+    handle when called again (by its fixture), so a module run alone starts it there.
+    """
+    if session.config.option.collectonly:
+        return
+    started = set()
+    for item in session.items:
+        if _starts_early(item) and item.module not in started:
+            started.add(item.module)
+            item.module.start_early()
