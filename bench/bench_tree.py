@@ -8,8 +8,8 @@ Run from the repository root:
   14 joints. N random reachable pose pairs (C MuJoCo's fk of random in-limit
   configurations) from random in-limit starts, float32. Rows, each a jitted call timed in
   turn with the others (compile timed apart): the tree solved by its independent parts
-  (`jaxkin._ik.parts.solve_parts` with `jk.ik`), the tree solved whole (`jk.ik(tree, ...)`,
-  one seed must solve both arms), and the two arms as two serial chains
+  (`jaxkin._ik.parts.solve_parts` with `jk.ik`), the call a user writes (`jk.ik(tree, ...)`,
+  which solves the independent parts apart itself), and the two arms as two serial chains
   (`jk.load(..., ee=one)`) solved one after the other in one call, the issue's reference
   (goal: the tree within 2.5x of it, and >= 99.9 % of pairs within 1 mm / 1 deg on both
   arms).
@@ -188,7 +188,7 @@ def dual_arm(args) -> None:
 
     calls = {
         f"tree by parts: solve_parts(jk.ik, tree, T, q0, restarts={restarts})": parts,
-        f"tree whole: jk.ik(tree, T, q0, restarts={restarts})": whole,
+        f"tree: jk.ik(tree, T, q0, restarts={restarts})": whole,
         f"two chains: jk.ik(arm, T[:, i], q0[:, arm], restarts={restarts}), in turn": two_chains,
     }
     compiled, compile_s = {}, {}

@@ -22,6 +22,28 @@ PANDA = os.path.join(
 )
 
 
+#: the folder of example-robot-data's robots
+ROBOTS = os.path.dirname(os.path.dirname(os.path.dirname(PANDA)))
+#: a dual-arm robot (14 arm joints) and a humanoid (29 joints) from example-robot-data
+BAXTER = os.path.join(ROBOTS, "baxter_description/urdf/baxter.urdf")
+G1 = os.path.join(ROBOTS, "g1_description/urdf/g1_29dof_rev_1_0.urdf")
+G1_EES = ["left_rubber_hand", "right_rubber_hand", "left_ankle_roll_link", "right_ankle_roll_link"]
+
+
+def g1_floating_mjcf():
+    """The G1 URDF as MJCF text with a free joint "root" on its pelvis (MjSpec, at test
+    time)."""
+    from jaxkin._model.load import prepare_urdf, read_source
+
+    root, _, _ = read_source(G1)
+    spec = mujoco.MjSpec.from_string(prepare_urdf(root))
+    spec.body("pelvis").add_freejoint(name="root")
+    spec.compiler.boundmass = 1e-9
+    spec.compiler.boundinertia = 1e-12
+    spec.compile()
+    return spec.to_xml()
+
+
 def np_planar_fk(lengths, q, joints=None):
     """(..., 3) tip pose [x, y, theta] of a planar chain with base at the origin (NumPy).
 

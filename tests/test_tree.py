@@ -16,29 +16,14 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from oracles import MODELS, PANDA
+from oracles import BAXTER, G1, G1_EES, MODELS, PANDA, g1_floating_mjcf
 
 import jaxkin as jk
-from jaxkin._model.load import compile_model, prepare_urdf, read_source
+from jaxkin._model.load import compile_model
 
-ROBOTS = os.path.dirname(os.path.dirname(os.path.dirname(PANDA)))
-BAXTER = os.path.join(ROBOTS, "baxter_description/urdf/baxter.urdf")
-G1 = os.path.join(ROBOTS, "g1_description/urdf/g1_29dof_rev_1_0.urdf")
 TREE = os.path.join(MODELS, "tree.xml")
-G1_EES = ["left_rubber_hand", "right_rubber_hand", "left_ankle_roll_link", "right_ankle_roll_link"]
 TOL = {"fk": 1e-12, "analytic": 1e-12, "autodiff": 1e-12, "fd": 1e-9}
 BATCH = 3
-
-
-def _g1_floating_mjcf():
-    """The G1 URDF as MJCF with a free joint on its pelvis (MjSpec, written at test time)."""
-    root, _, _ = read_source(G1)
-    spec = mujoco.MjSpec.from_string(prepare_urdf(root))
-    spec.body("pelvis").add_freejoint(name="root")
-    spec.compiler.boundmass = 1e-9
-    spec.compiler.boundinertia = 1e-12
-    spec.compile()
-    return spec.to_xml()
 
 
 def _rot(axis, a):
@@ -177,7 +162,7 @@ def loaded():
     out = {}
     rng = np.random.default_rng(7)
     for name, (src, ees, kw) in CASES.items():
-        src = _g1_floating_mjcf() if src is None else src
+        src = g1_floating_mjcf() if src is None else src
         tree = jk.load(src, ee=ees, **kw)
         ref = MjTree(compile_model(src), tree)
         lim = np.asarray(tree.limits)

@@ -10,26 +10,20 @@ alone. Batches are small and shapes fixed, so the few solver compiles are shared
 from __future__ import annotations
 
 import dataclasses
-import os
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
-from oracles import PANDA, MjTreeFk, rotation_angle
+from oracles import BAXTER, G1, G1_EES, PANDA, MjTreeFk, g1_floating_mjcf, rotation_angle
 
 import jaxkin as jk
 from jaxkin._ik.parts import FIELD_RULES, combine, solve_parts
 from jaxkin._ik.result import IKResult
-from jaxkin._model.load import compile_model, prepare_urdf, read_source
+from jaxkin._model.load import compile_model
 
-ROBOTS = os.path.dirname(os.path.dirname(os.path.dirname(PANDA)))
-BAXTER = os.path.join(ROBOTS, "baxter_description/urdf/baxter.urdf")
-G1 = os.path.join(ROBOTS, "g1_description/urdf/g1_29dof_rev_1_0.urdf")
 ARMS = ["left_gripper", "right_gripper"]
 ELBOW = ["left_gripper", "right_gripper", "left_lower_elbow"]
-G1_EES = ["left_rubber_hand", "right_rubber_hand", "left_ankle_roll_link", "right_ankle_roll_link"]
 BATCH, RESTARTS = 6, 8
 TOL = 1e-6  # jk.ik's default in float64
 #: MuJoCo's fk of the answer against jaxkin's reported errors: both are float64 fk
@@ -145,22 +139,12 @@ def test_an_elbow_target(baxter):
     np.testing.assert_allclose(res.rot_error, rot, rtol=0, atol=SLACK)
 
 
-def _g1_floating_mjcf():
-    root, _, _ = read_source(G1)
-    spec = mujoco.MjSpec.from_string(prepare_urdf(root))
-    spec.body("pelvis").add_freejoint(name="root")
-    spec.compiler.boundmass = 1e-9
-    spec.compiler.boundinertia = 1e-12
-    spec.compile()
-    return spec.to_xml()
-
-
 def test_floating_humanoid_reaches_sampled_hands_and_feet():
     """The G1 on a free joint (35 dof): hand and foot positions, (k, 3) targets, of
     configurations sampled within the limits (the base within 0.3 m and 0.5 rad of the
     origin), from qpos0 (zeros). Positions, not poses: the solver's 24-row pose problem
     compiles for over a minute in float64 (its residual solve is unrolled)."""
-    source = _g1_floating_mjcf()
+    source = g1_floating_mjcf()
     tree = jk.load(source, ee=G1_EES, floating_base=True)
     assert len(tree.parts()) == 1  # the base moves every end effector
     ref = MjTreeFk(compile_model(source), tree)
