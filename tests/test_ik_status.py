@@ -84,3 +84,20 @@ def test_spatial_codes_and_converged_passes_mujoco():
     pos = np.linalg.norm(got[:, :3, 3] - poses[ok, :3, 3], axis=-1)
     rot = rotation_angle(poses[ok, :3, :3], got[:, :3, :3])
     assert np.all(pos <= 1e-3) and np.all(rot <= np.deg2rad(1.0))
+
+
+def test_tree_reach_bound_holds_and_proves_beyond_reach():
+    from oracles import BAXTER
+
+    robot = jk.load(BAXTER, ee=["left_gripper", "right_gripper"])
+    anchor, radius = (np.asarray(x) for x in robot.reach_bound())
+    assert anchor.shape == (2, 3) and radius.shape == (2,)
+    lo, hi = np.asarray(robot.limits).T
+    q = np.random.default_rng(5).uniform(lo, hi, (500, robot.dof))
+    tips = np.asarray(jk.end_effector(robot, q))[..., :3, 3]
+    assert np.all(np.linalg.norm(tips - anchor, axis=-1) <= radius * (1 + 1e-6))  # a bound
+    # the right gripper's target 5 m away: the pair is beyond reach, whatever the left
+    goal = np.array(jk.end_effector(robot, q[:2]))
+    goal[1, 1, :3, 3] += [0.0, -5.0, 0.0]
+    res = jk.ik(robot, goal, restarts=2)
+    np.testing.assert_array_equal(res.status, [S.CONVERGED, S.BEYOND_REACH])

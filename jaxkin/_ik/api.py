@@ -270,9 +270,9 @@ def ik(
     chosen = config.current()
     plain = weights is None and active is None
     use_fused = plain and fused.available(method, fixed_step, chain, chosen.kernel)
-    opts = Options(
-        method, kind, restarts, bool(limits), fixed_step, config.resolve(chosen, use_fused)
-    )
+    rows = per_ee * int(np.prod(chain.ee_shape, dtype=int))
+    settings = config.resolve(chosen, use_fused, rows)
+    opts = Options(method, kind, restarts, bool(limits), fixed_step, settings)
     return _run(
         opts, chain, target, q0, weights, key, jnp.asarray(tol_pos, dt),
         jnp.asarray(tol_rot, dt), jnp.int32(max_iters),

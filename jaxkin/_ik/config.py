@@ -38,9 +38,11 @@ class Settings:
             bench/README.md, "On a GPU").
         held_by: what the active set at the joint limits tests: the LM step ("step") or
             the descent direction J^T e ("gradient": one solve less per iteration); None:
-            "gradient" for the XLA queue (1000 targets, restarts=32, 2-core Xeon: Panda
-            81 against 93 ms, UR5 79 against 93 ms, the same success, 1 s less to
-            compile), "step" for the fused GPU kernel (measured there).
+            "gradient" for the XLA queue on a residual of at most 6 rows (one end
+            effector; 1000 targets, restarts=32, 2-core Xeon: Panda 81 against 93 ms, UR5
+            79 against 93 ms, the same success, 1 s less to compile), else "step" (a
+            humanoid's hands and feet, 24 rows: 98.8 % against 99.1 %, where the joints'
+            coupling decides which limit holds), and "step" for the fused GPU kernel.
         kernel: "fused" (the GPU kernel of `jaxkin._ik.fused`; interpreted by Pallas on
             a CPU, for the tests) or "xla" (the work queue); None: fused where it
             applies (LM on a spatial chain on one CUDA GPU of capability >= 8.0).
@@ -101,10 +103,11 @@ def _kernel_from_env() -> str | None:
     return "xla" if choice == "xla" else None
 
 
-def resolve(s: Settings, fused_applies: bool) -> Settings:
+def resolve(s: Settings, fused_applies: bool, rows: int = 6) -> Settings:
     """`s` with nothing left to the device: the plan by the default backend, the kernel
-    fused where `fused_applies` (and not turned off)."""
+    fused where `fused_applies` (and not turned off), the active set's test by the kernel
+    and the residual's `rows`."""
     plan = s.plan or ("cpu" if jax.default_backend() == "cpu" else "accelerator")
     kernel = "fused" if fused_applies and s.kernel != "xla" else "xla"
-    held_by = s.held_by or ("step" if kernel == "fused" else "gradient")
+    held_by = s.held_by or ("gradient" if kernel == "xla" and rows <= 6 else "step")
     return dataclasses.replace(s, plan=plan, kernel=kernel, held_by=held_by)

@@ -279,7 +279,34 @@ class SpatialTree(Chain):
         return jax.vmap(lambda x, y: path_tangent(kind, x, y))(a, b).reshape(-1)
 
     def reach(self):
-        return jnp.maximum(jnp.sum(jnp.linalg.norm(self.A_pos, axis=-1)), 1.0)
+        # the longest path from the base to an end effector (not the whole tree: the span
+        # of a floating base's random seeds)
+        return jnp.maximum(jnp.max(self._path_lengths(0)), 1.0)
+
+    def reach_bound(self):
+        # per end effector, from its path's first joint (fixed whatever q, as for a serial
+        # chain): the distances between the anchors below it and the end effector; none
+        # (an infinite radius) where a slide is on the path
+        n_all = len(self.tree_joints)
+        anchors, radii = [], []
+        for f in self.ee_frames:
+            path = _ancestry(self.parents, f)[::-1]  # the first joint first, f last
+            slide = any(j < n_all and self.tree_joints[j] == "P" for j in path)
+            anchors.append(self.A_pos[path[0]])
+            radius = jnp.sum(jnp.linalg.norm(self.A_pos[jnp.asarray(path[1:])], axis=-1))
+            radii.append(jnp.where(slide, jnp.inf, radius) if len(path) > 1 else 0.0 * radius)
+        anchor, radius = jnp.stack(anchors), jnp.stack(radii)
+        return (anchor[0], radius[0]) if self.serial else (anchor, radius)
+
+    def _path_lengths(self, first):
+        """(k,) per end effector the sum of |A_pos| along its path, from the path's joint
+        `first` (0: from the base) down."""
+        return jnp.stack(
+            [
+                jnp.sum(jnp.linalg.norm(self.A_pos[jnp.asarray(p[::-1][first:])], axis=-1))
+                for p in (_ancestry(self.parents, f) for f in self.ee_frames)
+            ]
+        )
 
     def mujoco_model(self, *, gravity=True, torque_limit=None):
         from .mjcf import loaded_model
