@@ -229,3 +229,33 @@ def test_per_end_effector_and_per_joint_arguments_are_split():
         solve_parts(record, tree, targets, None, active=active[:7])
     with pytest.raises(jk.JaxkinError, match=r"^target: expected shape \(\.\.\., 3, 3\)"):
         solve_parts(record, tree, targets[:, :2], None)
+
+
+def test_replay_of_a_fixed_base_tree_on_its_own_model():
+    """`jk.sim.replay` drives a tree (a torso, two arms, a coupled wrist) on the file's own
+    model: the commands are tracked, and the logged end-effector paths are C MuJoCo's
+    positions of the simulated joints (the coupled one expanded by `full_q`)."""
+    import mujoco
+    from oracles import MODELS
+
+    path = f"{MODELS}/tree.xml"
+    tree = jk.load(path, ee=["l_tool", "r_hand"])
+    way = np.array([[0.2, 0.1, 0.05, -0.1, 0.3, 0.1], [0.0, -0.2, 0.0, 0.2, -0.1, 0.0]])
+    tr = jk.traj.through_waypoints(way, segment_duration=0.2, start=np.zeros(tree.dof),
+                                   profile="quintic")  # fmt: skip
+    rep = jk.sim.replay(tree, tr, gravity=False)
+    assert rep.q.shape == tr.q.shape and rep.ee.shape == (tr.q.shape[0], 2, 3)
+    # the position servo lags a 0.2 s quintic move by a few hundredths of a radian
+    assert np.abs(np.asarray(rep.q) - np.asarray(rep.q_cmd)).max() < 0.1
+    model = mujoco.MjModel.from_xml_path(path)
+    data = mujoco.MjData(model)
+    adr = [model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)]
+           for n in tree.full_joint_names]  # fmt: skip
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "l_tool")
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "r_hand")
+    full = np.asarray(tree.full_q(np.asarray(rep.q, np.float64)))
+    for k in range(0, full.shape[0], 10):
+        data.qpos[adr] = full[k]
+        mujoco.mj_kinematics(model, data)
+        want = np.stack([data.site_xpos[site], data.xpos[body]])
+        np.testing.assert_allclose(np.asarray(rep.ee)[k], want, atol=1e-5)
