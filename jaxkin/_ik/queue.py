@@ -37,7 +37,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
     if active is not None:
         # a locked joint (inactive, or lower == upper) gets a zero Jacobian column, so
         # every step leaves it; an inactive one is not projected either
-        free = (active & (lo < hi))[None, None, :]
+        movable = (active & (lo < hi))[None, None, :]
     if opts.limits and active is not None:
         project = lambda q: jnp.where(active, jnp.clip(q, lo, hi), q)  # noqa: E731
     elif opts.limits:
@@ -51,7 +51,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
         e, jac = residual(chain, opts.kind, goal, q)
         e, jac = e.astype(dt), jac.astype(dt)
         if active is not None:
-            jac = jnp.where(free, jac, 0.0)
+            jac = jnp.where(movable, jac, 0.0)
         return e, jac, dot_short(e, e)
 
     def converged(e, goal):
@@ -107,8 +107,8 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
     # With the progress test (LM), an attempt is given up once its cost stops falling
     # fast; a target that none of its seeds solves then gets one attempt more, number
     # `polish` = S, started from the best iterate of them all once they have all ended,
-    # and run to its end (`lm.stalled` or max_iters): an unreachable target still comes
-    # back with the closest configuration.
+    # and run until no step lowers its cost by more than rounding (or max_iters): an
+    # unreachable target still comes back with the closest configuration.
     size, n_seeds = seeds.shape[:2]
     target = target if isinstance(target, Goal) else Goal(target)
     progress = opts.method == "lm" and opts.settings.progress
@@ -126,8 +126,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
         idx=jnp.full(lanes, size, jnp.int32), k=zeros, d=zeros + 1, load=jnp.ones(lanes, bool),
         q=q0[:lanes], e=jnp.zeros((lanes, m), dt), jac=jnp.zeros(jac_shape.shape, dt), h=inf,
         lam=jnp.ones(lanes, dt), mark=inf, checked=zeros, stuck=jnp.zeros(lanes, bool),
-        it_seed=zeros,
-        best_q=q0[:lanes], best_h=inf, next=jnp.int32(0),
+        it_seed=zeros, best_q=q0[:lanes], best_h=inf, next=jnp.int32(0),
         # per target: the lowest attempt that converged and its answer; the best iterate of
         # those that did not (its cost, attempt, q); each attempt's iterations (-1: running)
         win=jnp.full(size, none, jnp.int32), win_q=jnp.zeros_like(q0),
