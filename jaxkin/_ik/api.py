@@ -160,14 +160,20 @@ def ik(
     - `method`: ``"lm"`` (Levenberg-Marquardt: damped Gauss-Newton, adaptive damping)
       or ``"gd"`` (gradient descent on h = |e|^2, the method courses teach).
     - `restarts`: K random seeds per target drawn from `key` within the limits (within
-      [-pi, pi] for unlimited revolute joints), tried in turn after `q0` whenever an
-      attempt stalls; the best configuration is kept.
+      [-pi, pi] for unlimited revolute joints), tried after `q0` whenever an attempt
+      stalls: with "lm", an attempt whose error has not halved within about 4 iterations
+      is given up (a fresh seed converges sooner), and a target that no seed solves gets
+      its best iterate polished until no step lowers the error by more than rounding;
+      the first seed (in the order q0, then the random ones) that converges is kept, else
+      the best configuration. On a CPU the last targets' seeds run side by side on the
+      slots that would idle, with the same answers.
     - `key`: a `jax.random` key for the seeds; default `jax.random.key(0)`. Seeds depend
       on the key and the target's position in the batch only.
     - `tol`: the success threshold, a number or a pair (position m, rotation rad);
       default 1e-6 (float64) or 1e-4 (float32) for "lm" and 1e-3 for "gd". Each
       element stops iterating once its errors are under `tol`.
-    - `max_iters`: iterations per seed; default 100 ("lm") or 2000 ("gd").
+    - `max_iters`: the most iterations per seed (a cap; "lm" usually stops far sooner);
+      default 100 ("lm") or 2000 ("gd").
     - `step`: the gradient-descent step size alpha; default adaptive (a safe first step
       1 / (2 |J|_F^2), then Barzilai-Borwein step sizes, halved after a step that does not
       lower the cost). With a fixed `step`, every step is taken, as in the course.
