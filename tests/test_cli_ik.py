@@ -140,7 +140,9 @@ def test_uninterrupted_run_solves_targets(runs):
         np.testing.assert_allclose(res["pos_error"], pos_err, atol=2e-5)
         assert np.all(pos_err[ok] < 1e-3) and np.all(res["rot_error"] == 0)
         assert ok.mean() > 0.7  # reachable targets, 2 seeds each
+        np.testing.assert_array_equal(res["status"] == 0, ok)  # jk.IKStatus.CONVERGED
     assert f"{int(ok.sum())} / {N}" in r.stdout
+    assert f"CONVERGED {int(ok.sum())}" in r.stdout
 
 
 def test_killed_run_resumes_to_the_same_file(runs):
@@ -376,6 +378,7 @@ def chunk_arrays(rows, dof):
         "pos_error": np.zeros(rows, np.float32),
         "rot_error": np.zeros(rows, np.float32),
         "iterations": np.ones(rows, np.int32),
+        "status": np.zeros(rows, np.int8),
     }
 
 

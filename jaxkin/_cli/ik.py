@@ -47,8 +47,11 @@ try:
 except ImportError:  # not POSIX (Windows): runs on one output are not locked
     fcntl = None
 
-FIELDS = ("q", "success", "pos_error", "rot_error", "iterations")
-_KINDS = {"q": "f", "success": "b", "pos_error": "f", "rot_error": "f", "iterations": "iu"}
+FIELDS = ("q", "success", "pos_error", "rot_error", "iterations", "status")
+_KINDS = {
+    "q": "f", "success": "b", "pos_error": "f", "rot_error": "f", "iterations": "iu",
+    "status": "i",
+}  # fmt: skip
 _FORMAT = 2  # of the manifest and the chunk files (2: the model hash is of the compiled model)
 
 
@@ -431,6 +434,8 @@ def _to_host(x) -> np.ndarray:
 def _summary(result, kind, layout, counts, elapsed, out):
     import jax
 
+    from .. import IKStatus
+
     size, n_chunks, chunk, devices = layout
     resumed, written, solved = counts
     ok = int(result["success"].sum())
@@ -446,6 +451,10 @@ def _summary(result, kind, layout, counts, elapsed, out):
             f"  rotation error   median {np.median(rot):.3g} rad, max {np.max(rot):.3g} rad"
         )
     lines.append(f"  iterations       median {np.median(its):.0f}, max {np.max(its)}")
+    codes = np.bincount(result["status"].astype(np.int64), minlength=len(IKStatus))
+    lines.append(
+        "  status           " + ", ".join(f"{c.name} {codes[c]}" for c in IKStatus if codes[c])
+    )
     rate = f", {solved / elapsed:.3g} targets/s including compilation" if written else ""
     lines.append(f"  time             {elapsed:.2f} s for {written} chunk(s){rate}")
     if resumed:
@@ -461,8 +470,9 @@ def add_parser(sub) -> None:
         help="batch inverse kinematics over a target file (chunked, resumable)",
         description=(
             "Solve inverse kinematics for every target in a file and write an .npz with "
-            "q (N, n), success (N,), pos_error (N,) in m, rot_error (N,) in rad and "
-            "iterations (N,). The model is an MJCF or URDF file; targets are positions "
+            "q (N, n), success (N,), pos_error (N,) in m, rot_error (N,) in rad, "
+            "iterations (N,) and status (N,) (jk.IKStatus codes). The model is an MJCF or "
+            "URDF file; targets are positions "
             "(N, 3) or poses (N, 4, 4) in the model's base frame, as .npy, .npz (array "
             "'targets') or .csv (3 or 16 columns). Chunks are written to OUT.partial/ as "
             "they finish; rerunning the same command after an interruption resumes there."
