@@ -81,7 +81,7 @@ def _default_key():
 
 def _parse_key(key):
     if key is None:
-        return jax.random.key(0)
+        return _default_key()
     dtype = getattr(key, "dtype", None)
     shape = tuple(getattr(key, "shape", ()))
     typed = dtype is not None and jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key)
@@ -182,7 +182,6 @@ def ik(
     - `chunk_size`: solve C targets at a time (bounded memory), with the same answers,
       bit for bit, as one call: a target's seeds are drawn by its index in the whole
       batch, and the solver sums in order, so its rounding does not depend on the chunk.
-
     - `weights`: (..., m) per residual row, or for a tree (..., k, m) per end effector
       (m = 3 or 6 for spatial position or pose targets: x, y, z, then rotation about x,
       y, z; planar 2 or 3), non-negative, broadcast against the batch; traced (new
@@ -264,7 +263,7 @@ def ik(
     tol_pos, tol_rot = _parse_tol(tol, method, dt)
     step = _parse_step(step, method)
     fixed_step = step is not None
-    key = _default_key() if key is None else _parse_key(key)
+    key = _parse_key(key)
     if not isinstance(limits, bool | np.bool_):
         raise JaxkinError(f"limits: expected True or False, got {v.describe(limits)}")
     per_ee = chain.position_dim if kind == "position" else chain.task_dim
