@@ -121,3 +121,22 @@ def test_bad_weights_and_active(arm, kwargs, match):
     chain, fk, q_star, _ = arm
     with pytest.raises(jk.JaxkinError, match=match):
         jk.ik(chain, fk(q_star[:2]), **kwargs)
+
+
+def test_planar_weights_in_the_target_frame():
+    # weight 0 on the target frame's x row: the tip may slide along the line through the
+    # target in the direction theta_target; the angle and the normal offset are solved
+    arm = jk.planar([1.0, 0.8, 0.5])
+    rng = np.random.default_rng(2)
+    q_star = rng.uniform(-2, 2, (16, 3))
+    goal = np.array(jk.end_effector(arm, q_star))
+    goal[:, :2] += 0.3 * np.stack([np.cos(goal[:, 2]), np.sin(goal[:, 2])], -1)  # along x_t
+    res = jk.ik(arm, goal, restarts=4, weights=np.array([0.0, 1.0, 1.0]))
+    ok = np.asarray(res.success)
+    assert ok.mean() > 0.8
+    tip = np.asarray(jk.end_effector(arm, res.q), np.float64)
+    d = tip[:, :2] - goal[:, :2]
+    normal = -np.sin(goal[:, 2]) * d[:, 0] + np.cos(goal[:, 2]) * d[:, 1]
+    turn = np.angle(np.exp(1j * (tip[:, 2] - goal[:, 2])))
+    assert np.all(np.abs(normal[ok]) <= 1e-6 * 1.01) and np.all(np.abs(turn[ok]) <= 1e-6)
+    np.testing.assert_allclose(np.asarray(res.pos_error)[ok], np.abs(normal[ok]), atol=1e-9)
