@@ -106,6 +106,15 @@ def rotation_angle(ra, rb):
     return np.arctan2(sin, cos)
 
 
+def axis_rotation(axis, a):
+    """(3, 3) the rotation by `a` rad about the world axis `axis` (0: x, 1: y, 2: z)."""
+    c, s = np.cos(a), np.sin(a)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    r = np.eye(3)
+    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+    return r
+
+
 class MjTreeFk:
     """End-effector poses from C MuJoCo (`mj_kinematics`) of a tree's independent joints:
     the joints set by name, a floating base's six (position, then rotations q3, q4, q5)
@@ -132,14 +141,7 @@ class MjTreeFk:
 
     @staticmethod
     def base_rotation(rx, ry, rz):
-        def rot(axis, a):
-            c, s = np.cos(a), np.sin(a)
-            i, j = [(1, 2), (2, 0), (0, 1)][axis]
-            r = np.eye(3)
-            r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
-            return r
-
-        return rot(2, rz) @ rot(1, ry) @ rot(0, rx)
+        return axis_rotation(2, rz) @ axis_rotation(1, ry) @ axis_rotation(0, rx)
 
     def __call__(self, q):
         """(..., k, 4, 4) end-effector poses of (..., n) joint values (float64)."""

@@ -16,7 +16,16 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from oracles import BAXTER, G1, G1_EES, MODELS, PANDA, g1_floating_mjcf
+from oracles import (
+    BAXTER,
+    G1,
+    G1_EES,
+    MODELS,
+    PANDA,
+    MjTreeFk,
+    axis_rotation,
+    g1_floating_mjcf,
+)
 
 import jaxkin as jk
 from jaxkin._model.load import compile_model
@@ -24,14 +33,6 @@ from jaxkin._model.load import compile_model
 TREE = os.path.join(MODELS, "tree.xml")
 TOL = {"fk": 1e-12, "analytic": 1e-12, "autodiff": 1e-12, "fd": 1e-9}
 BATCH = 3
-
-
-def _rot(axis, a):
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    r = np.eye(3)
-    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
-    return r
 
 
 class MjTree:
@@ -91,7 +92,7 @@ class MjTree:
         return qpos
 
     def base_rot(self, q):
-        return _rot(2, q[5]) @ _rot(1, q[4]) @ _rot(0, q[3])
+        return MjTreeFk.base_rotation(*q[3:6])
 
     def __call__(self, q):
         """(frames (B, F', 4, 4), jacobians (B, F', 6, n)) of the checked frames F'."""
@@ -129,8 +130,8 @@ class MjTree:
                     out.append(jmj[:, a + c])
                 else:  # MuJoCo's rotational dofs are the body-frame angular velocity
                     r = self.base_rot(q)
-                    u = [_rot(2, q[5]) @ _rot(1, q[4]) @ [1, 0, 0], _rot(2, q[5]) @ [0, 1, 0],
-                         np.array([0.0, 0, 1])][c - 3]  # fmt: skip
+                    rz, ry = axis_rotation(2, q[5]), axis_rotation(1, q[4])
+                    u = [rz @ ry @ [1, 0, 0], rz @ [0, 1, 0], np.array([0.0, 0, 1])][c - 3]
                     out.append(jmj[:, a + 3 : a + 6] @ (r.T @ u))
                 continue
             col = jmj[:, m.jnt_dofadr[j]].copy()

@@ -239,9 +239,10 @@ def ik(
     inside the rule, and is not supported.
     """
     check_chain(chain)
-    if len(chain.parts()) > 1:  # a tree whose end effectors share no joint
+    parts = chain.parts()
+    if len(parts) > 1:  # a tree whose end effectors share no joint
         return solve_parts(
-            ik, chain, target, q0, method=method, restarts=restarts, key=key, tol=tol,
+            ik, chain, target, q0, parts=parts, method=method, restarts=restarts, key=key, tol=tol,
             max_iters=max_iters, step=step, limits=limits, chunk_size=chunk_size,
             weights=weights, active=active,
         )  # fmt: skip

@@ -36,7 +36,7 @@ SPLIT_ARGUMENTS = {"weights": ("ees", -2), "active": ("joints", -1)}
 _REDUCE = {"all": jnp.logical_and, "sum": jnp.add, "worst": jnp.maximum}
 
 
-def solve_parts(ik, robot, target, q0=None, **kwargs):
+def solve_parts(ik, robot, target, q0=None, *, parts=None, **kwargs):
     """IK of `robot` by its independent parts, each solved by `ik`.
 
     **Arguments:**
@@ -47,6 +47,8 @@ def solve_parts(ik, robot, target, q0=None, **kwargs):
       effectors share joints) is passed to `ik` whole.
     - `target`: (..., k, 4, 4) poses or (..., k, 3) positions (m), one per end effector.
     - `q0`: (..., n) initial guesses (rad or m) or None (each part's default).
+    - `parts`: `robot.parts()`, where the caller has it already (it builds the parts'
+      models).
     - `kwargs`: passed to every part; those of `SPLIT_ARGUMENTS` (``weights``
       (..., k, m), ``active`` (n,)) are split by end effector or joint. A `key` goes to
       every part whole, so a part's answer is the answer of solving it alone.
@@ -56,7 +58,7 @@ def solve_parts(ik, robot, target, q0=None, **kwargs):
     `success` where every part succeeded, `iterations` summed over the parts, any other
     field combined by `FIELD_RULES`.
     """
-    parts = robot.parts()
+    parts = robot.parts() if parts is None else parts
     if len(parts) == 1:
         return ik(robot, target, q0, **kwargs)
     target = v.as_float(target, "target")
