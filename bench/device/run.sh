@@ -46,6 +46,11 @@ for SECTION in "$@"; do
     fused-small)  # the same at batch 2000 only (a short call)
         run fused32-2000 $IK --n 2000 --restarts 32 --max-iters 20 --fused both $PEER
         ;;
+    compile)  # a first call's parts, new batch sizes, a new process with the persistent cache
+        run compile python3 device/compile.py --sizes 2000,5000,7000 --steady 2000
+        run compile-cache-a python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
+        run compile-cache-b python3 device/compile.py --sizes 2000,2001 --cache-dir /tmp/jaxkin-cache
+        ;;
     fused-compile)  # the fused kernel alone at batch 2000: its compile time (the shortest call)
         run fused-2000 $IK --n 2000 --restarts 32 --max-iters 20 --fused on --no-peers
         ;;
@@ -86,4 +91,4 @@ for SECTION in "$@"; do
     esac
 done
 # the tables, short: the lines a reader needs first
-cd "$OUT" && grep -h -E "^== |jaxkin(, [a-zA-Z ]+)?, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|IK plan|wall .* per call|busy|^ +[0-9.]+ us" ./*.txt
+cd "$OUT" && grep -h -E "^== |jaxkin(, [a-zA-Z ]+)?, [0-9]+ targets|^\| (jaxkin|ptk|planar|Panda|[0-9]|unrolled|cumsum|triangular|NumPy)|IK plan|wall .* per call|busy|^steady|^jaxlib|^devices|^ +[0-9.]+ us" ./*.txt

@@ -220,11 +220,15 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
     blk = opts.settings.block
     blocks = -(-size // blk)
     pad = blocks * blk - size
-    # component-major: the batch last, so that each row of a block is one vector
+    # component-major within a block: each block's rows are contiguous and each row is one
+    # vector of the block's items, so no stride depends on the batch size and every batch
+    # size lowers to the same kernel (only the grid, a launch parameter, changes)
     t = target.reshape(size, 3) if opts.kind == "position" else target[:, :3, :].reshape(size, 12)
-    t = jnp.pad(t.astype(dt).T, ((0, 0), (0, pad)), mode="edge")
-    s = jnp.pad(seeds.transpose(1, 2, 0), ((0, 0), (0, 0), (0, pad)), mode="edge")
-    s = s.reshape(n_seeds * n, blocks * blk)
+    rows = t.shape[1]
+    t = jnp.pad(t.astype(dt), ((0, pad), (0, 0)), mode="edge")
+    t = t.reshape(blocks, blk, rows).transpose(0, 2, 1)
+    s = jnp.pad(seeds, ((0, pad), (0, 0), (0, 0)), mode="edge")
+    s = s.reshape(blocks, blk, n_seeds, n).transpose(0, 2, 3, 1)
     consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
     joints, kind, limits = chain.joints, opts.kind, opts.limits
     held_by = opts.settings.held_by
@@ -233,7 +237,7 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
         values = [c_ref[i] for i in range(consts.shape[0])]  # loaded once, not per step
         c = values.__getitem__
         q, e, it = solve_items(
-            c, joints, kind, limits, [t_ref[i, :] for i in range(t.shape[0])],
+            c, joints, kind, limits, [t_ref[i, :] for i in range(rows)],
             [s_ref[k, :] for k in range(n)], recheck=interpret, held_by=held_by,
         )  # fmt: skip
         for k in range(n):
@@ -247,30 +251,29 @@ def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=Fal
         from jax.experimental.pallas import triton as plt
 
         params["compiler_params"] = plt.CompilerParams(num_warps=opts.settings.warps, num_stages=1)
+    per_item = lambda width: pl.BlockSpec((None, None, width, blk), lambda j, b: (b, j, 0, 0))  # noqa: E731
     q, e, it = pl.pallas_call(
         kernel,
         grid=(n_seeds, blocks),
         in_specs=[
             pl.BlockSpec(consts.shape, lambda j, b: (0,)),
-            pl.BlockSpec((t.shape[0], blk), lambda j, b: (0, b)),
-            pl.BlockSpec((n, blk), lambda j, b: (j, b)),
+            pl.BlockSpec((None, rows, blk), lambda j, b: (b, 0, 0)),
+            per_item(n),
         ],
-        out_specs=[
-            pl.BlockSpec((n, blk), lambda j, b: (j, b)),
-            pl.BlockSpec((m, blk), lambda j, b: (j, b)),
-            pl.BlockSpec((1, blk), lambda j, b: (j, b)),
-        ],
+        out_specs=[per_item(n), per_item(m), per_item(1)],
         out_shape=[
-            jax.ShapeDtypeStruct((n_seeds * n, blocks * blk), dt),
-            jax.ShapeDtypeStruct((n_seeds * m, blocks * blk), dt),
-            jax.ShapeDtypeStruct((n_seeds, blocks * blk), jnp.int32),
+            jax.ShapeDtypeStruct((blocks, n_seeds, n, blk), dt),
+            jax.ShapeDtypeStruct((blocks, n_seeds, m, blk), dt),
+            jax.ShapeDtypeStruct((blocks, n_seeds, 1, blk), jnp.int32),
         ],
         interpret=interpret,
         **params,
     )(consts, t, s)
-    q = q.reshape(n_seeds, n, -1)[:, :, :size].transpose(2, 0, 1)
-    e = e.reshape(n_seeds, m, -1)[:, :, :size].transpose(2, 0, 1)
-    return q, e, it[:, :size].T
+
+    def items(x):  # (blocks, seeds, width, blk) -> (size, seeds, width)
+        return x.transpose(0, 3, 1, 2).reshape(blocks * blk, n_seeds, -1)[:size]
+
+    return items(q), items(e), items(it)[..., 0]
 
 
 def available(method, fixed_step, chain, kernel=None) -> bool:

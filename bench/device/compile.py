@@ -1,0 +1,149 @@
+"""Where a first call of the fused GPU IK kernel spends its time, and what a new batch
+size costs (issue 19).
+
+    python3 bench/device/compile.py --sizes 2000,5000,7000 --steady 2000
+    python3 bench/device/compile.py --sizes 2000 --cache-dir /tmp/jc   # a new process
+
+Each size is a first call of the default Panda solve, `jk.ik(chain, T, q0, restarts=32)`,
+timed to its answer, with the time split by JAX's own compile events: tracing (jaxpr),
+lowering to MLIR (which, on jaxlib newer than 0.10.2, includes Pallas' compile of the
+kernel's Triton IR to a cubin) and XLA's backend compile. Pallas' Triton compile is also
+timed on its own by wrapping `jax._src.lib.triton.compile`, and the IR it is handed is
+hashed, so the table says whether two batch sizes compile the same kernel.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import hashlib
+import os
+import sys
+import time
+
+import jax
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, os.path.join(os.path.dirname(HERE), "peers"))
+from _common import environment, panda_urdf  # noqa: E402
+from run_peers import UrdfChain  # noqa: E402
+
+import jaxkin as jk  # noqa: E402
+
+EVENTS = {
+    "/jax/core/compile/jaxpr_trace_duration": "trace",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+    "/jax/core/compile/backend_compile_duration": "xla",
+}
+spent = collections.Counter()
+kernels = []  # (ir hash, seconds) per Triton compile
+
+
+def _listen(event, duration, **_):
+    if event in EVENTS:
+        spent[EVENTS[event]] += duration
+
+
+def _time_triton():
+    """Wrap Pallas' Triton compile (jaxlib > 0.10.2 compiles while lowering)."""
+    try:
+        from jax._src.lib import triton
+    except ImportError:
+        return
+    compile_ = getattr(triton, "compile", None)
+    if compile_ is None or getattr(compile_, "timed", False):
+        return
+
+    def timed(platform, ir, *args, **kwargs):
+        start = time.perf_counter()
+        out = compile_(platform, ir, *args, **kwargs)
+        kernels.append((hashlib.sha1(bytes(ir)).hexdigest()[:10], time.perf_counter() - start))
+        return out
+
+    timed.timed = True
+    triton.compile = timed
+
+
+def problem(n):
+    urdf = panda_urdf()
+    chain = jk.load(urdf, ee="panda_link8")
+    lo, hi = (np.asarray(x, np.float64) for x in np.asarray(chain.limits).T)
+    rng = np.random.default_rng(0)
+    judge = UrdfChain(urdf, "panda_link8")
+    q_true = rng.uniform(lo, hi, (n, chain.dof))
+    targets = judge.fk(q_true).astype(np.float32)
+    q0 = rng.uniform(lo, hi, (n, chain.dof)).astype(np.float32)
+    return chain, targets, q0, judge, (lo, hi)
+
+
+def judged(judge, limits, targets, q):
+    """Success by the NumPy URDF chain: 1 mm, 1 degree, inside the limits."""
+    got = judge.fk(np.asarray(q, np.float64))
+    pos = np.linalg.norm(got[:, :3, 3] - targets[:, :3, 3], axis=-1)
+    rel = np.einsum("bji,bjk->bik", got[:, :3, :3], targets[:, :3, :3].astype(np.float64))
+    ang = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    lo, hi = limits
+    inside = np.all((q >= lo - 1e-6) & (q <= hi + 1e-6), -1)
+    return np.mean((pos <= 1e-3) & (ang <= np.deg2rad(1.0)) & inside)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="2000,5000,7000")
+    parser.add_argument("--steady", type=int, default=0, help="batch of a steady-time row")
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--cache-dir", default="", help="the persistent compilation cache")
+    args = parser.parse_args()
+    if args.cache_dir:
+        jax.config.update("jax_compilation_cache_dir", args.cache_dir)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    for key, value in environment().items():
+        print(f"{key}: {value}")
+    jax.monitoring.register_event_duration_secs_listener(_listen)
+    _time_triton()
+    sizes = [int(float(s)) for s in args.sizes.split(",") if s]
+    start = time.perf_counter()
+    chain, targets, q0, judge, limits = problem(max(sizes + [args.steady]))
+    print(f"jk.load and the problem: {time.perf_counter() - start:.2f} s")
+    print("| batch | first call | trace | lower | of it Triton | XLA compile | kernel IR | success |")
+    print("|---|---|---|---|---|---|---|---|")
+    for size in sizes:
+        spent.clear()
+        done = len(kernels)
+        start = time.perf_counter()
+        res = jk.ik(chain, targets[:size], q0[:size], restarts=32)
+        jax.block_until_ready(res.q)
+        wall = time.perf_counter() - start
+        new = kernels[done:]
+        tri = sum(s for _, s in new)
+        ir = ", ".join(h for h, _ in new) or "none compiled"
+        ok = judged(judge, limits, targets[:size], np.asarray(res.q))
+        print(
+            f"| {size} | {wall:.2f} s | {spent['trace']:.2f} s | {spent['lower']:.2f} s "
+            f"| {tri:.2f} s | {spent['xla']:.2f} s | {ir} | {100 * ok:.2f} % |",
+            flush=True,
+        )
+    if args.steady:
+        t, q = jax.device_put(targets[: args.steady]), jax.device_put(q0[: args.steady])
+        call = lambda: jk.ik(chain, t, q, restarts=32)  # noqa: E731
+        jax.block_until_ready(call().q)
+        times = []
+        for _ in range(args.runs):
+            start = time.perf_counter()
+            res = call()
+            jax.block_until_ready(res.q)
+            times.append(time.perf_counter() - start)
+        ok = judged(judge, limits, targets[: args.steady], np.asarray(res.q))
+        status = np.bincount(np.asarray(res.status), minlength=5)
+        print(
+            f"steady, batch {args.steady}: best {min(times) * 1e3:.3f} ms, median "
+            f"{np.median(times) * 1e3:.3f} ms; success {100 * ok:.2f} % (judged), "
+            f"res.success {100 * np.mean(np.asarray(res.success)):.2f} %, status counts {status}, "
+            f"iterations mean {np.mean(np.asarray(res.iterations)):.1f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
