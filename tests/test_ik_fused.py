@@ -13,6 +13,7 @@ fails here, not only on the device machine.
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
@@ -27,6 +28,7 @@ from jaxkin._ik import config
 from jaxkin._ik import fused as _ik_fused
 from jaxkin._ik.config import Settings, settings
 from jaxkin._ik.residual import residual
+from jaxkin._ik.seeds import draw, seed_box, target_words
 from jaxkin._ik.solve import Options
 from jaxkin._math.so3 import log_entries
 
@@ -156,25 +158,57 @@ def test_so3_log_against_scipy():
 @pytest.fixture(scope="module")
 def solved(arm5):
     """arm5 pose targets from random configurations, solved from random seeds in limits
-    by `solve_items` as plain jax, and by the XLA solver (one seed per target)."""
+    by `solve_targets` as plain jax (one seed and one lane per target; each attempt to
+    its end, then with the progress test and the polish), and by the XLA solver with the
+    same settings."""
     rng = np.random.default_rng(4)
     lo, hi = _box(arm5)
     q_star = rng.uniform(lo, hi, (48, arm5.dof))
     q0 = rng.uniform(lo, hi, (48, arm5.dof))
     poses = np.array(jk.end_effector(arm5, q_star))
     poses[-1, 0, 3] += 5.0  # out of reach
-    q, e, its = jax.jit(
-        lambda t, q0: _ik_fused.solve_items(
-            _consts(arm5), arm5.joints, "pose", True, _target_entries(t, "pose"), _columns(q0)
-        )
+    words = jnp.zeros(48, jnp.uint32)
+    out = {}
+    for progress in (False, True):
+        q, its = jax.jit(
+            lambda t, q0, progress=progress: _ik_fused.solve_targets(
+                _consts(arm5),
+                arm5.joints,
+                "pose",
+                True,
+                _target_entries(t, "pose"),
+                _columns(q0),
+                words,
+                1,
+                1,
+                progress=progress,
+            )  # fmt: skip
+        )(poses, q0)
+        with settings(progress=progress, held_by="step"):
+            xla = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50)
+        out[progress] = np.stack(q, -1), np.asarray(its), xla
+    # 8 seeds on 4 lanes per target, drawn as `jk.ik` draws them
+    words = target_words(jax.random.key(0), jnp.arange(48))
+    q, _ = jax.jit(
+        lambda t, q0: _ik_fused.solve_targets(
+            _consts(arm5),
+            arm5.joints,
+            "pose",
+            True,
+            _target_entries(t, "pose"),
+            _columns(q0),
+            words,
+            8,
+            4,
+        )  # fmt: skip
     )(poses, q0)
-    with settings(progress=False, held_by="step"):  # as the kernel's items: to their ends
-        xla = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50)
-    return poses, q0, np.stack(q, -1), np.stack(e, -1), np.asarray(its), xla
+    out["lanes"] = np.stack(q, -1), jk.ik(arm5, poses, q0, tol=TOL, max_iters=50, restarts=7)
+    return poses, q0, out
 
 
-def test_solve_items_answers(arm5, solved):
-    poses, _, q, e, its, _ = solved
+def test_solve_targets_answers(arm5, solved):
+    poses, _, out = solved
+    q, its, _ = out[False]
     model = mujoco.MjModel.from_xml_path(ARM5)
     data = mujoco.MjData(model)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tool")
@@ -188,27 +222,51 @@ def test_solve_items_answers(arm5, solved):
         pos = np.linalg.norm(pose[:3, 3] - data.site_xpos[site])
         errs.append((pos, Rotation.from_matrix(rel).magnitude()))
     errs = np.array(errs)
-    # the residual returned is the answer's (by jaxkin's residual, tested elsewhere)
-    ref, _ = residual(arm5, "pose", jnp.asarray(poses), jnp.asarray(q))
-    np.testing.assert_allclose(e, ref, atol=1e-12)
-    # MuJoCo's fk of the answers agrees with it (to the model's rounding, ~1e-7 relative)
-    np.testing.assert_allclose(np.linalg.norm(e[:, :3], axis=-1), errs[:, 0], rtol=1e-5, atol=1e-9)
-    np.testing.assert_allclose(np.linalg.norm(e[:, 3:], axis=-1), errs[:, 1], rtol=1e-5, atol=1e-9)
     solved_ = np.all(errs <= 1e-6, -1)
     assert solved_.mean() > 0.25 and not solved_[-1]  # one random seed each
     assert np.all(its >= 0) and np.all(its <= 50)
+    # the unreachable target: the progress test gives up its attempt early and the polish
+    # ends at the cost that running the attempt to its end (50 steps) reaches
+    polished = np.asarray(residual(arm5, "pose", jnp.asarray(poses), out[True][0])[0])
+    plain = np.asarray(residual(arm5, "pose", jnp.asarray(poses), q)[0])
+    np.testing.assert_allclose(np.sum(polished[-1] ** 2), np.sum(plain[-1] ** 2), rtol=1e-9)
 
 
-def test_solve_items_is_the_xla_iteration(solved):
-    """One seed per target: the same algorithm as `_ik._queue`, so the same answers where
-    the solve converges (elsewhere an ill-conditioned step amplifies rounding apart)."""
-    _, _, q, e, its, xla = solved
+@pytest.mark.parametrize("progress", [False, True])
+def test_solve_targets_is_the_xla_iteration(solved, progress):
+    """One seed per target: the same algorithm as `_ik._queue`, so the same answers and
+    iterations where the solve converges (elsewhere an ill-conditioned step amplifies
+    rounding apart), the polish included."""
+    _, _, out = solved
+    q, its, xla = out[progress]
     ok = np.asarray(xla.success)
     assert ok.mean() > 0.25
-    norms = np.linalg.norm(e[:, :3], axis=-1), np.linalg.norm(e[:, 3:], axis=-1)
-    np.testing.assert_array_equal((norms[0] <= TOL) & (norms[1] <= TOL), ok)
     np.testing.assert_allclose(q[ok], np.asarray(xla.q)[ok], atol=1e-9)
     np.testing.assert_array_equal(its[ok], np.asarray(xla.iterations)[ok])
+    # the target that no seed reaches: the same number of iterations, the polish's too
+    assert not ok[-1] and its[-1] == np.asarray(xla.iterations)[-1]
+
+
+def test_lanes_give_the_queues_answers(solved):
+    """Seeds side by side on lanes, a target's lanes stopping at its lowest converged
+    seed: the answer is the XLA queue's (whose slots try the seeds in another order)."""
+    _, _, out = solved
+    q, xla = out["lanes"]
+    ok = np.asarray(xla.success)
+    assert ok.mean() > 0.9 and not ok[-1]
+    np.testing.assert_allclose(q[ok], np.asarray(xla.q)[ok], atol=1e-9)
+    # the unreachable target: both polish the same best seed to nearby ends
+    np.testing.assert_allclose(q[~ok], np.asarray(xla.q)[~ok], atol=1e-4)
+
+
+def test_drawn_seeds_are_the_xla_seeds(arm5):
+    """The kernel draws a target's seeds itself, as `jaxkin._ik.seeds.draw` does."""
+    words = target_words(jax.random.key(3), jnp.arange(6))
+    lo, hi = seed_box(arm5)
+    ref = np.asarray(draw(words, 4, lo, hi))  # (6, 4, n): seeds 1..4
+    c = _consts(arm5)
+    got = [_ik_fused.draw_seed(c, arm5.dof, words, jnp.int32(k)) for k in range(1, 5)]
+    np.testing.assert_array_equal(np.stack([np.stack(g, -1) for g in got], 1), ref)
 
 
 @pytest.fixture
@@ -250,19 +308,27 @@ def within(chain, q):
     "kind, dtype", [("pose", jnp.float32), ("position", jnp.float32), ("pose", jnp.float64)]
 )
 def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype):
-    """The kernel lowers for CUDA (Pallas' Triton lowering runs on any machine)."""
+    """The kernel lowers for CUDA (Pallas' Triton lowering runs on any machine), to the
+    same Triton IR at every batch size: only the grid, a launch parameter, differs."""
     opts = Options("lm", kind, 3, True, False, Settings(plan="accelerator", kernel="fused"))
-    shape = (5, 4, 4) if kind == "pose" else (5, 3)
 
-    def f(chain, target, seeds):
-        return _ik_fused.solve(opts, chain, target, seeds, dtype(1e-3), dtype(1e-3), jnp.int32(20))
+    def f(chain, target, q0, words):
+        tol = dtype(1e-3)
+        return _ik_fused.solve(opts, chain, target, q0, words, tol, tol, jnp.int32(20))
 
-    exp = jax.export.export(
-        jax.jit(f),
-        platforms=["cuda"],
-        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")],
-    )(arm5, jnp.zeros(shape, dtype), jnp.zeros((5, 4, arm5.dof), dtype))
-    assert "__gpu$xla.gpu.triton" in exp.mlir_module()
+    kernels = []
+    for size in (5, 300):
+        shape = (size, 4, 4) if kind == "pose" else (size, 3)
+        exp = jax.export.export(
+            jax.jit(f),
+            platforms=["cuda"],
+            disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")],
+        )(arm5, jnp.zeros(shape, dtype), jnp.zeros((size, arm5.dof), dtype),
+          jnp.zeros(size, jnp.uint32))  # fmt: skip
+        module = exp.mlir_module()
+        assert module.count("__gpu$xla.gpu.triton") == 1
+        kernels.append(re.search(r'\bir = "([^"]*)"', module).group(1))
+    assert kernels[0] == kernels[1]
 
 
 def test_used_only_where_it_applies(arm5, monkeypatch):

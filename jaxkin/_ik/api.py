@@ -195,13 +195,12 @@ def ik(
       that value anyway.
 
     **On a GPU:** LM on a spatial chain runs as one fused kernel (`jaxkin._ik.fused`):
-    every seed of every target is solved side by side and the first converged seed (in
-    the order q0, then the random seeds) is kept, so `iterations` counts all seeds. The
-    answers meet the same tolerances as on a CPU but may be another seed's. The kernel
-    compiles in about a minute for each batch shape; JAX's persistent compilation cache
-    (`jax.config.update("jax_compilation_cache_dir", path)`) keeps it for later runs.
-    The environment variable ``JAXKIN_IK_KERNEL=xla`` turns it off (the XLA solver:
-    compiles in seconds, runs 3.5 to 13x slower on an H100; bench/README.md).
+    a target's seeds run side by side on 32 lanes and stop at the lowest seed that
+    converges, which is the answer (as on a CPU), so `iterations` counts the work of all
+    lanes. Every batch size lowers to the same kernel. JAX's persistent compilation cache
+    (`jax.config.update("jax_compilation_cache_dir", path)`) keeps compiled programs for
+    later runs. The environment variable ``JAXKIN_IK_KERNEL=xla`` turns the kernel off
+    (the XLA solver; bench/README.md, "On a GPU").
 
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
     `pos_error` (m), `rot_error` (rad) ((..., k) for a tree's k end effectors),

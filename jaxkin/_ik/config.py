@@ -46,11 +46,13 @@ class Settings:
         kernel: "fused" (the GPU kernel of `jaxkin._ik.fused`; interpreted by Pallas on
             a CPU, for the tests) or "xla" (the work queue); None: fused where it
             applies (LM on a spatial chain on one CUDA GPU of capability >= 8.0).
-        block, warps: items per fused kernel program and its warps.
-        progress: the XLA queue's LM gives up an attempt whose cost stops falling fast
+        block, warps: lanes (GPU threads) per fused kernel program and its warps.
+        lanes: the fused kernel's lanes per target (a power of 2; fewer where the target
+            has fewer seeds): lane l tries seeds l, l + lanes, ..., and a target's lanes
+            stop once one converges.
+        progress: LM gives up an attempt whose cost stops falling fast
             (`jaxkin._ik.lm.slow`) and, where no seed converges, polishes the best one to
-            the end; False: every attempt runs to its end (`lm.stalled` or max_iters), as
-            the fused kernel's seeds do.
+            the end; False: every attempt runs to its end (`lm.stalled` or max_iters).
     """
 
     plan: str | None = None
@@ -59,6 +61,7 @@ class Settings:
     kernel: str | None = None
     block: int = 128
     warps: int = 4
+    lanes: int = 32
     progress: bool = True
 
     def __post_init__(self):
@@ -68,10 +71,14 @@ class Settings:
                 raise JaxkinError(f"{name}: expected one of {allowed} or None, got {value!r}")
         if not isinstance(self.progress, bool):
             raise JaxkinError(f"progress: expected True or False, got {self.progress!r}")
-        for name in ("wide", "block", "warps"):
+        for name in ("wide", "block", "warps", "lanes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise JaxkinError(f"{name}: expected a positive integer, got {value!r}")
+        for name in ("block", "lanes"):
+            value = getattr(self, name)
+            if value & (value - 1):
+                raise JaxkinError(f"{name}: expected a power of 2, got {value!r}")
 
 
 _override: contextvars.ContextVar[Settings | None] = contextvars.ContextVar(

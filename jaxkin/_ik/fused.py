@@ -1,22 +1,24 @@
 """Levenberg-Marquardt IK of a spatial chain as one fused GPU kernel (Pallas, Triton).
 
-Every (target, seed) pair is an item. A kernel program takes a block of items (one per
-GPU thread) and runs all their iterations in registers: forward kinematics, Jacobian,
-residual, the damped solve, the active set at the joint limits, the accept test; it
-writes only each item's answer. The XLA program of `jaxkin._ik.queue` runs the same
-iteration as many fused kernels per loop step (121 in the CPU's optimized program), each
-reading and writing its intermediates in memory, plus a device-to-host read of the
+A kernel program takes a few targets and gives each a row of lanes (one GPU thread
+each; `jaxkin._ik.config.Settings`: block, lanes). Lane l tries the target's seeds l,
+l + lanes, ... in turn (seed 0 is q0; the others are drawn in the kernel from the
+target's hash word, as `jaxkin._ik.seeds.draw` draws them), and runs every iteration in
+registers: forward kinematics, Jacobian, residual, the damped solve, the active set at
+the joint limits, the accept test. Seeds above a converged one are not tried, and a
+target that no seed solves has its best iterate polished, as in the XLA work queue
+(`jaxkin._ik.queue`), whose answer it gives: the lowest seed that converges. The kernel
+writes only each target's answer and iteration count. The XLA program runs the same
+iteration as many fused kernels per loop step (121 in the CPU's optimized program),
+each reading and writing its intermediates in memory, plus a device-to-host read of the
 loop's condition per step; here a whole solve is one launch (on an H100, 13x faster at
-2000 targets and 3.5x at 1e6: bench/README.md, "On a GPU", run 3).
+2000 targets and 3.5x at 1e6 with every seed run to its end: bench/README.md, "On a
+GPU", run 3).
 
-The algorithm is the work queue's (`jaxkin._ik.queue`) for an item with one seed, with
-the schedule of `jaxkin._ik.lm`: start at the seed (projected into the limits), take up
-to `max_iters` LM steps, stop at convergence, at a local minimum or when the cost stops
-decreasing; the accepted point is always the best one seen. `jaxkin._ik.solve.pick`
-then keeps, per target, the first seed that converged (else the one of least cost), as
-for seeds run side by side in XLA.
+The kernel's arrays are laid out block by block (no stride depends on the batch size),
+so every batch size lowers to the same Triton IR and only the grid changes.
 
-Everything is written on lists of per-item vectors (``(block,)`` arrays), so the same
+Everything is written on lists of per-lane arrays (``(targets, lanes)``), so the same
 functions run inside the kernel and, for the tests, as plain jax code on whole batches.
 """
 
@@ -24,16 +26,19 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .._math.so3 import log_entries
 from .._model.spatial import SpatialChain, joint_constants
 from . import lm
+from .seeds import pcg, seed_box
 
 # layout of the constants vector: per joint, the table c1, c0, c2 (27), the fixed shift
 # (3), the slide direction w (3), the axis (3), the reference (1), the limits (2)
 _TABLE, _POS, _W, _AXIS, _REF, _LO, _HI, _PER_JOINT = 0, 27, 30, 33, 36, 37, 38, 39
 #: after the joints: the end transform (rotation 9, row-major, then shift 3), then the
-#: tolerances (position, rotation) and max_iters (as a float)
+#: tolerances (position, rotation) and max_iters (as a float), then the box that seeds are
+#: drawn from (`jaxkin._ik.seeds.seed_box`: n lower bounds, n upper bounds)
 _END = 12
 
 
@@ -54,7 +59,8 @@ def constants(chain, dt, tol_pos, tol_rot, max_iters):
     )
     end = jnp.concatenate([chain.A_rot[n].astype(dt).reshape(9), chain.A_pos[n].astype(dt)])
     scalars = jnp.stack([tol_pos, tol_rot, max_iters]).astype(dt)
-    return jnp.concatenate([joints.reshape(-1), end, scalars])
+    box = jnp.concatenate(seed_box(chain)).astype(dt)
+    return jnp.concatenate([joints.reshape(-1), end, scalars, box])
 
 
 def _compose(x, t):
@@ -123,13 +129,34 @@ def _where(mask, new, old):
     return [jnp.where(mask, a, b) for a, b in zip(new, old, strict=True)]
 
 
-def solve_items(c, joints, kind, limits, t, q0, recheck=True, held_by="step"):
-    """Solve items: `t` target vectors, `q0` seed vectors (n). Returns (q, e, iterations).
+def draw_seed(c, n, words, k):
+    """The n entries of seed `k` (per lane; >= 1) from the targets' `words`, as
+    `jaxkin._ik.seeds.draw` draws them: uniform in the seed box (`constants`)."""
+    dt = jnp.result_type(c(0))
+    box = n * _PER_JOINT + _END + 3
+    out = []
+    for j in range(n):
+        lo, hi = c(box + j), c(box + n + j)
+        counter = ((k - 1) * n + (j + 1)).astype(jnp.uint32)
+        bits = pcg(words ^ pcg(counter))
+        unit = (bits >> np.uint32(8)).astype(dt) * np.float32(2.0**-24)
+        out.append(lo + unit * (hi - lo))
+    return out
 
-    `c(i)` gives the constants (`constants`). Each item runs `jaxkin._ik.queue`'s LM iteration
-    on its own seed; the loop stops when no item is active. `recheck`: evaluate the
-    residual again at the answer (see below; not needed inside one GPU kernel).
-    `held_by`: what the active set tests (`jaxkin._ik.config.Settings`, an experiment).
+
+def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progress=True,
+                  held_by="step"):  # fmt: skip
+    """Solve targets, each on `lanes` lanes that try its seeds side by side: lane l tries
+    seeds l, l + lanes, ... (seed 0 is `q0`, the others drawn from `words`, as
+    `jaxkin._ik.seeds.draw` does), and seeds above one that converged are not tried.
+
+    `c(i)`: entry i of `constants`; `t`: the target's rows (3 position or 12 pose entries,
+    (T,) vectors); `q0`: n (T,) vectors; `words`: (T,) uint32. Each attempt runs the LM
+    iteration of `jaxkin._ik.queue` (the same schedule, progress test and polish:
+    `progress` as `jaxkin._ik.config.Settings.progress`). Returns (q n (T,) vectors,
+    iterations (T,)): as the queue's, q of the lowest seed that converges (a lane stops
+    once a lower seed has converged, and a target once every seed below its answer has
+    ended), else the best iterate of all (the polished one, with `progress`).
     """
     n = len(joints)
     dt = jnp.result_type(q0[0])
@@ -139,6 +166,22 @@ def solve_items(c, joints, kind, limits, t, q0, recheck=True, held_by="step"):
     end = n * _PER_JOINT + _END
     tol_pos, tol_rot, max_iters = c(end), c(end + 1), c(end + 2).astype(jnp.int32)
     npos = 3
+    # every per-lane value is a (T, lanes) array: a target's lanes are one row
+    shape = (q0[0].shape[0], lanes)
+    wide = lambda x: jnp.broadcast_to(x[:, None], shape)  # noqa: E731
+    t, q0, words = [wide(x) for x in t], [wide(x) for x in q0], wide(words)
+    lane = jax.lax.broadcasted_iota(jnp.int32, shape, 1)
+    polish = n_seeds  # the attempt number of a target's polish
+    none = n_seeds + 1  # above every attempt
+
+    def per_target(reduce, x):  # a reduction over a target's lanes, given to every lane
+        return wide(reduce(x, axis=1))
+
+    def any_lane(x):
+        return per_target(jnp.max, x.astype(jnp.int32)) > 0
+
+    def of_lane(x, pick):  # (T,): x of lane `pick` (one per target)
+        return jnp.sum(jnp.where(lane == pick, x, jnp.zeros_like(x)), axis=1)
 
     def project(q):
         return [jnp.clip(q[k], lo[k], hi[k]) for k in range(n)] if limits else q
@@ -148,8 +191,7 @@ def solve_items(c, joints, kind, limits, t, q0, recheck=True, held_by="step"):
         return e, jac, sum(ei * ei for ei in e)
 
     def converged(e):
-        pos = jnp.sqrt(sum(ei * ei for ei in e[:npos]))
-        ok = pos <= tol_pos
+        ok = jnp.sqrt(sum(ei * ei for ei in e[:npos])) <= tol_pos
         if kind == "pose":
             ok = ok & (jnp.sqrt(sum(ei * ei for ei in e[npos:])) <= tol_rot)
         return ok
@@ -159,121 +201,170 @@ def solve_items(c, joints, kind, limits, t, q0, recheck=True, held_by="step"):
             return lm.propose(jac, e, lam, eps)
         return lm.propose(jac, e, lam, eps, q, lo, hi, held_by)
 
-    # the items start unevaluated and evaluate their seeds in the loop's first step, so
+    def best_lane(h, k):  # the lane of least cost h, then of lowest attempt k
+        low = per_target(jnp.min, h)
+        first = per_target(jnp.min, jnp.where(h == low, k, none))
+        return per_target(jnp.min, jnp.where((h == low) & (k == first), lane, lanes))
+
+    # the lanes start unevaluated and evaluate their seeds in the loop's first step, so
     # the kinematics appear once in the kernel (its compile time grows with its size)
-    zeros = jnp.zeros_like(q0[0])
-    e = [zeros] * (3 if kind == "position" else 6)
-    one = jnp.ones_like(zeros, jnp.int32)
-    state = (
-        q0,
-        e,
-        [[zeros] * n for _ in e],
-        zeros + jnp.inf,
-        zeros + lm.LAM_START,
-        one,
-        one,
-        0 * one,
-    )
+    zeros = jnp.zeros(shape, dt)
+    ints = jnp.zeros(shape, jnp.int32)
+    m = 3 if kind == "position" else 6
+    state = dict(
+        q=q0, e=[zeros] * m, jac=[[zeros] * n for _ in range(m)], h=zeros + jnp.inf,
+        lam=zeros + lm.LAM_START, fresh=(lane < n_seeds).astype(jnp.int32),
+        run=(lane < n_seeds).astype(jnp.int32), k=lane, it=ints, mark=zeros + jnp.inf,
+        checked=ints, stuck=ints, best_q=q0, best_h=zeros + jnp.inf, best_k=ints + none,
+        win=ints, total=ints, polished=ints,
+    )  # fmt: skip
 
     def body(s):
-        q, e, jac, h, lam, fresh, active, it = s
-        fresh, active = fresh > 0, active > 0
-        dq = propose(q, e, jac, lam)
-        q_try = project([jnp.where(fresh, q[k], q[k] + dq[k]) for k in range(n)])
+        q, e, jac, h, k = s["q"], s["e"], s["jac"], s["h"], s["k"]
+        fresh, run, stuck = s["fresh"] > 0, s["run"] > 0, s["stuck"] > 0
+        # 1. attempts that end: converged, given up, or made moot by a lower seed's answer
+        ok = run & ~fresh & converged(e)
+        win = (s["win"] > 0) | ok
+        first = per_target(jnp.min, jnp.where(win, k, none))  # the lowest converged seed
+        ended = run & ~fresh & (ok | stuck | (s["it"] >= max_iters) | (k > first))
+        # the best iterate of the lane's failed attempts: least cost, then lowest seed
+        key = jnp.where(jnp.isnan(h), jnp.inf, h)
+        best_h, best_k = s["best_h"], s["best_k"]
+        keep = ended & ~ok & ((key < best_h) | ((key == best_h) & (k < best_k)))
+        best_q = _where(keep, q, s["best_q"])
+        best_h, best_k = jnp.where(keep, key, best_h), jnp.where(keep, k, best_k)
+        # 2. the lane's next seed below the answer, else (every lane of a target that no
+        # seed solved idle) the polish
+        again = ended & (k + lanes < jnp.minimum(first, n_seeds))
+        k = jnp.where(again, k + lanes, k)
+        run = (run & ~ended) | again
+        start = draw_seed(c, n, words, k)
+        start = _where(k == 0, q0, start)
+        polished = s["polished"] > 0
+        if progress:
+            due = ~any_lane(run) & (first == none) & ~polished
+            src = best_lane(best_h, best_k)
+            begin = due & (lane == 0)  # lane 0 runs it, from the target's best iterate
+            start = _where(begin, [wide(of_lane(x, src)) for x in best_q], start)
+            k = jnp.where(begin, polish, k)
+            run, polished = run | begin, polished | due
+            again = again | begin
+        fresh = (fresh & run) | again
+        # 3. fresh attempts evaluate their start, the others take a step
+        dq = propose(q, e, jac, s["lam"])
+        q_try = project([jnp.where(fresh, start[j], q[j] + dq[j]) for j in range(n)])
         e_try, jac_try, h_try = evaluate(q_try)
         better = h_try < h  # False for NaN
-        accept = (better | fresh) & active
-        lam = lm.damping(lam, better, fresh)
-        stalled = ~fresh & lm.stalled(lam, better, h, h_try)
+        accept = (better | fresh) & run
+        lam = lm.damping(s["lam"], better, fresh)
+        flat = jnp.where(k == polish, 4 * eps, lm.FLAT).astype(dt) if progress else lm.FLAT
+        stuck = lm.stalled(lam, better, h, h_try, flat)
         q = _where(accept, q_try, q)
         e = _where(accept, e_try, e)
         jac = [_where(accept, new, old) for new, old in zip(jac_try, jac, strict=True)]
         h = jnp.where(accept, h_try, h)
-        it = it + (active & ~fresh).astype(jnp.int32)
-        go = active & ~converged(e) & ~stalled & (it < max_iters)
-        return q, e, jac, h, lam, 0 * it, go.astype(jnp.int32), it
+        it = jnp.where(fresh, 0, s["it"] + run.astype(jnp.int32))
+        # a target's iterations: every step of every lane, and the evaluations that start
+        # its attempts after the first
+        total = s["total"] + (run & (~fresh | (k > 0))).astype(jnp.int32)
+        mark, checked = s["mark"], s["checked"]
+        if progress:
+            crawl, mark, checked = lm.slow(it, better, h, mark, checked)
+            stuck = stuck | (crawl & (k < polish))
+        return dict(
+            q=q, e=e, jac=jac, h=h, lam=lam, fresh=ints,
+            run=run.astype(jnp.int32), k=k, it=it, mark=jnp.where(fresh, h, mark),
+            checked=jnp.where(fresh, 0, checked), stuck=(~fresh & stuck).astype(jnp.int32),
+            best_q=best_q, best_h=best_h, best_k=best_k, win=win.astype(jnp.int32),
+            total=total, polished=polished.astype(jnp.int32),
+        )  # fmt: skip
 
     def busy(s):
-        return jnp.max(s[6]) > 0
+        return jnp.max(s["run"]) > 0
 
-    q, e, _, _, _, _, _, it = jax.lax.while_loop(busy, body, state)
-    if recheck:
-        # where XLA (on a CPU) splits the loop body into several kernels, it may compute a
-        # step twice, and an ill-conditioned solve (held joints, tiny damping) can round
-        # the copies apart: the residual returned is then evaluated again at the q
-        # returned. One kernel computes each value once and needs no second look.
-        e = residual(c, joints, kind, t, q)[0]
-    return q, e, it
+    s = jax.lax.while_loop(busy, body, state)
+    win = s["win"] > 0
+    first = per_target(jnp.min, jnp.where(win, s["k"], none))
+    solved = first < none
+    pick = jnp.where(solved, per_target(jnp.min, jnp.where(win & (s["k"] == first), lane, lanes)),
+                     best_lane(s["best_h"], s["best_k"]))  # fmt: skip
+    q = [of_lane(jnp.where(solved, a, b), pick) for a, b in zip(s["q"], s["best_q"], strict=True)]
+    return q, jnp.sum(s["total"], axis=1)
 
 
-def solve(opts, chain, target, seeds, tol_pos, tol_rot, max_iters, interpret=False):
-    """All seeds of all targets as items of one kernel: target (B, ...), seeds (B, S, n).
+def lanes_of(settings, n_seeds):
+    """The lanes per target: `settings.lanes` up to the seeds (a power of 2, as Triton's
+    block shapes must be, that divides the block)."""
+    want = min(settings.lanes, n_seeds, settings.block)
+    return 1 << max(0, (want - 1).bit_length()) if want > 1 else 1
 
-    `opts.settings` gives the block (items per program, one per thread) and the warps.
-    Returns (q (B, S, n), e (B, S, m), iterations (B, S)).
+
+def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret=False):
+    """Every target's seeds in one kernel: target (B, ...), q0 (B, n), words (B,) uint32
+    (the seeds' hash words, `jaxkin._ik.seeds.target_words`).
+
+    A program takes `block / lanes` targets (`opts.settings`: block, lanes, warps), one
+    GPU thread per lane. Returns (q (B, n), iterations (B,)).
     """
     from jax.experimental import pallas as pl  # only where the kernel runs
 
-    size, n_seeds, n = seeds.shape
-    dt = seeds.dtype
-    m = 3 if opts.kind == "position" else 6
-    blk = opts.settings.block
-    blocks = -(-size // blk)
-    pad = blocks * blk - size
+    size, n = q0.shape
+    dt = q0.dtype
+    n_seeds = opts.restarts + 1
+    lanes = lanes_of(opts.settings, n_seeds)
+    per = max(1, opts.settings.block // lanes)  # targets per program
+    # at least two programs: Pallas lowers a grid of one to a kernel of its own
+    blocks = max(2, -(-size // per))
+    pad = blocks * per - size
     # component-major within a block: each block's rows are contiguous and each row is one
-    # vector of the block's items, so no stride depends on the batch size and every batch
+    # vector of the block's targets, so no stride depends on the batch size and every batch
     # size lowers to the same kernel (only the grid, a launch parameter, changes)
     t = target.reshape(size, 3) if opts.kind == "position" else target[:, :3, :].reshape(size, 12)
     rows = t.shape[1]
-    t = jnp.pad(t.astype(dt), ((0, pad), (0, 0)), mode="edge")
-    t = t.reshape(blocks, blk, rows).transpose(0, 2, 1)
-    s = jnp.pad(seeds, ((0, pad), (0, 0), (0, 0)), mode="edge")
-    s = s.reshape(blocks, blk, n_seeds, n).transpose(0, 2, 3, 1)
+
+    def blocked(x):  # (size, width) -> (blocks, width, per)
+        x = jnp.pad(x, ((0, pad), (0, 0)), mode="edge")
+        return x.reshape(blocks, per, x.shape[1]).transpose(0, 2, 1)
+
+    t, s, w = blocked(t.astype(dt)), blocked(q0), blocked(words[:, None])
     consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
     joints, kind, limits = chain.joints, opts.kind, opts.limits
-    held_by = opts.settings.held_by
+    settings = opts.settings
 
-    def kernel(c_ref, t_ref, s_ref, q_ref, e_ref, it_ref):
+    def kernel(c_ref, t_ref, s_ref, w_ref, q_ref, it_ref):
         values = [c_ref[i] for i in range(consts.shape[0])]  # loaded once, not per step
-        c = values.__getitem__
-        q, e, it = solve_items(
-            c, joints, kind, limits, [t_ref[i, :] for i in range(rows)],
-            [s_ref[k, :] for k in range(n)], recheck=interpret, held_by=held_by,
+        q, it = solve_targets(
+            values.__getitem__, joints, kind, limits, [t_ref[i, :] for i in range(rows)],
+            [s_ref[k, :] for k in range(n)], w_ref[0, :], n_seeds, lanes,
+            progress=settings.progress, held_by=settings.held_by,
         )  # fmt: skip
         for k in range(n):
             q_ref[k, :] = q[k]
-        for i in range(m):
-            e_ref[i, :] = e[i]
         it_ref[0, :] = it
 
     params = {}
     if not interpret:
         from jax.experimental.pallas import triton as plt
 
-        params["compiler_params"] = plt.CompilerParams(num_warps=opts.settings.warps, num_stages=1)
-    per_item = lambda width: pl.BlockSpec((None, None, width, blk), lambda j, b: (b, j, 0, 0))  # noqa: E731
-    q, e, it = pl.pallas_call(
+        params["compiler_params"] = plt.CompilerParams(num_warps=settings.warps, num_stages=1)
+    spec = lambda width: pl.BlockSpec((None, width, per), lambda b: (b, 0, 0))  # noqa: E731
+    q, it = pl.pallas_call(
         kernel,
-        grid=(n_seeds, blocks),
-        in_specs=[
-            pl.BlockSpec(consts.shape, lambda j, b: (0,)),
-            pl.BlockSpec((None, rows, blk), lambda j, b: (b, 0, 0)),
-            per_item(n),
-        ],
-        out_specs=[per_item(n), per_item(m), per_item(1)],
+        grid=(blocks,),
+        in_specs=[pl.BlockSpec(consts.shape, lambda b: (0,)), spec(rows), spec(n), spec(1)],
+        out_specs=[spec(n), spec(1)],
         out_shape=[
-            jax.ShapeDtypeStruct((blocks, n_seeds, n, blk), dt),
-            jax.ShapeDtypeStruct((blocks, n_seeds, m, blk), dt),
-            jax.ShapeDtypeStruct((blocks, n_seeds, 1, blk), jnp.int32),
+            jax.ShapeDtypeStruct((blocks, n, per), dt),
+            jax.ShapeDtypeStruct((blocks, 1, per), jnp.int32),
         ],
         interpret=interpret,
         **params,
-    )(consts, t, s)
+    )(consts, t, s, w)
 
-    def items(x):  # (blocks, seeds, width, blk) -> (size, seeds, width)
-        return x.transpose(0, 3, 1, 2).reshape(blocks * blk, n_seeds, -1)[:size]
+    def unblocked(x):  # (blocks, width, per) -> (size, width)
+        return x.transpose(0, 2, 1).reshape(blocks * per, -1)[:size]
 
-    return items(q), items(e), items(it)[..., 0]
+    return unblocked(q), unblocked(it)[:, 0]
 
 
 def available(method, fixed_step, chain, kernel=None) -> bool:

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def _pcg(v):
+def pcg(v):
     """The PCG hash of uint32 words (Jarzynski and Olano, "Hash Functions for GPU
     Rendering", JCGT 2020): a bijection of 32-bit words that mixes every bit."""
     state = v * np.uint32(747796405) + np.uint32(2891336453)
@@ -27,9 +27,9 @@ def _pcg(v):
 def target_words(key, index):
     """(B,) uint32: one word per target from a `jax.random` key and the targets' indices
     (B,) in the whole batch."""
-    word = _pcg(index.astype(jnp.uint32))
+    word = pcg(index.astype(jnp.uint32))
     for part in jnp.ravel(jax.random.key_data(key)).astype(jnp.uint32):
-        word = _pcg(word ^ part)
+        word = pcg(word ^ part)
     return word
 
 
@@ -37,7 +37,7 @@ def draw(words, count, lo, hi):
     """(B, count, n) seeds uniform in [lo, hi) (n,) from the targets' `words` (B,)."""
     n = lo.shape[0]
     counter = jnp.arange(1, count * n + 1, dtype=jnp.uint32).reshape(count, n)
-    bits = _pcg(words[:, None, None] ^ _pcg(counter))
+    bits = pcg(words[:, None, None] ^ pcg(counter))
     unit = (bits >> np.uint32(8)).astype(lo.dtype) * np.float32(2.0**-24)  # [0, 1)
     return lo + unit * (hi - lo)
 

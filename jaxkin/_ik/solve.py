@@ -49,6 +49,11 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
     """
     n = chain.dof
     dt = q0.dtype
+    if opts.settings.kernel == "fused":  # every target's seeds side by side in one kernel
+        interpret = jax.default_backend() == "cpu"  # the tests' way to run it
+        return fused.solve(
+            opts, chain, target.target, q0, keys, tol_pos, tol_rot, max_iters, interpret=interpret
+        )
     if opts.restarts:
         box_lo, box_hi = (b.astype(dt) for b in seed_box(chain))
         drawn = draw(keys, opts.restarts, box_lo, box_hi)
@@ -58,12 +63,6 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
     else:
         seeds = q0[:, None]
     size, n_seeds = seeds.shape[:2]
-    if opts.settings.kernel == "fused":  # every seed of every target an item of one kernel
-        interpret = jax.default_backend() == "cpu"  # the tests' way to run it
-        q, e, its = fused.solve(
-            opts, chain, target.target, seeds, tol_pos, tol_rot, max_iters, interpret=interpret
-        )
-        return pick(chain, opts, q, e, its, tol_pos, tol_rot)
     groups, lanes = plan(opts.settings, size, n_seeds, batch)
     if groups > 1:
         # seeds side by side: target b becomes `groups` items, item j trying the seeds
