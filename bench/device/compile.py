@@ -1,7 +1,7 @@
 """Where a first call of the fused GPU IK kernel spends its time, and what a new batch
 size costs (issue 19).
 
-    python3 bench/device/compile.py --sizes 2000,5000,7000 --steady 2000
+    python3 bench/device/compile.py --sizes 2000,5000,1e6 --steady 2000,1e6
     python3 bench/device/compile.py --sizes 2000 --cache-dir /tmp/jc   # a new process
 
 Each size is a first call of the default Panda solve, `jk.ik(chain, T, q0, restarts=32)`,
@@ -92,7 +92,7 @@ def judged(judge, limits, targets, q):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="2000,5000,7000")
-    parser.add_argument("--steady", type=int, default=0, help="batch of a steady-time row")
+    parser.add_argument("--steady", default="", help="batches of steady-time rows")
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--cache-dir", default="", help="the persistent compilation cache")
     args = parser.parse_args()
@@ -105,7 +105,8 @@ def main() -> None:
     _time_triton()
     sizes = [int(float(s)) for s in args.sizes.split(",") if s]
     start = time.perf_counter()
-    chain, targets, q0, judge, limits = problem(max(sizes + [args.steady]))
+    steady = [int(float(s)) for s in args.steady.split(",") if s]
+    chain, targets, q0, judge, limits = problem(max(sizes + steady))
     print(f"jk.load and the problem: {time.perf_counter() - start:.2f} s")
     print("| batch | first call | trace | lower | of it Triton | XLA | kernel IR | success |")
     print("|---|---|---|---|---|---|---|---|")
@@ -125,9 +126,9 @@ def main() -> None:
             f"| {tri:.2f} s | {spent['xla']:.2f} s | {ir} | {100 * ok:.2f} % |",
             flush=True,
         )
-    if args.steady:
-        t, q = jax.device_put(targets[: args.steady]), jax.device_put(q0[: args.steady])
-        call = lambda: jk.ik(chain, t, q, restarts=32)  # noqa: E731
+    for size in steady:
+        t, q = jax.device_put(targets[:size]), jax.device_put(q0[:size])
+        call = lambda t=t, q=q: jk.ik(chain, t, q, restarts=32)  # noqa: E731
         jax.block_until_ready(call().q)
         times = []
         for _ in range(args.runs):
@@ -135,13 +136,14 @@ def main() -> None:
             res = call()
             jax.block_until_ready(res.q)
             times.append(time.perf_counter() - start)
-        ok = judged(judge, limits, targets[: args.steady], np.asarray(res.q))
+        ok = judged(judge, limits, targets[:size], np.asarray(res.q))
         status = np.bincount(np.asarray(res.status), minlength=5)
         print(
-            f"steady, batch {args.steady}: best {min(times) * 1e3:.3f} ms, median "
+            f"steady, batch {size}: best {min(times) * 1e3:.3f} ms, median "
             f"{np.median(times) * 1e3:.3f} ms; success {100 * ok:.2f} % (judged), "
             f"res.success {100 * np.mean(np.asarray(res.success)):.2f} %, status counts {status}, "
-            f"iterations mean {np.mean(np.asarray(res.iterations)):.1f}"
+            f"iterations mean {np.mean(np.asarray(res.iterations)):.1f}",
+            flush=True,
         )
 
 

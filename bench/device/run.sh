@@ -47,7 +47,7 @@ for SECTION in "$@"; do
         run fused32-2000 $IK --n 2000 --restarts 32 --max-iters 20 --fused both $PEER
         ;;
     compile)  # a first call's parts, new batch sizes, a new process with the persistent cache
-        run compile python3 device/compile.py --sizes 2000,5000,7000 --steady 2000
+        run compile python3 device/compile.py --sizes 2000,5000,1e6 --steady 2000,1e6
         run compile-cache-a python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         run compile-cache-b python3 device/compile.py --sizes 2000,2001 --cache-dir /tmp/jaxkin-cache
         ;;
