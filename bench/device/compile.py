@@ -31,6 +31,7 @@ from _common import environment, panda_urdf  # noqa: E402
 from run_peers import UrdfChain  # noqa: E402
 
 import jaxkin as jk  # noqa: E402
+from jaxkin._ik.config import settings  # noqa: E402
 
 EVENTS = {
     "/jax/core/compile/jaxpr_trace_duration": "trace",
@@ -94,6 +95,7 @@ def main() -> None:
     parser.add_argument("--sizes", default="2000,5000,7000")
     parser.add_argument("--steady", default="", help="batches of steady-time rows")
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--lanes", default="", help="steady rows again with these lanes")
     parser.add_argument("--cache-dir", default="", help="the persistent compilation cache")
     args = parser.parse_args()
     if args.cache_dir:
@@ -126,25 +128,32 @@ def main() -> None:
             f"| {tri:.2f} s | {spent['xla']:.2f} s | {ir} | {100 * ok:.2f} % |",
             flush=True,
         )
-    for size in steady:
-        t, q = jax.device_put(targets[:size]), jax.device_put(q0[:size])
-        call = lambda t=t, q=q: jk.ik(chain, t, q, restarts=32)  # noqa: E731
-        jax.block_until_ready(call().q)
-        times = []
-        for _ in range(args.runs):
-            start = time.perf_counter()
-            res = call()
-            jax.block_until_ready(res.q)
-            times.append(time.perf_counter() - start)
-        ok = judged(judge, limits, targets[:size], np.asarray(res.q))
-        status = np.bincount(np.asarray(res.status), minlength=5)
-        print(
-            f"steady, batch {size}: best {min(times) * 1e3:.3f} ms, median "
-            f"{np.median(times) * 1e3:.3f} ms; success {100 * ok:.2f} % (judged), "
-            f"res.success {100 * np.mean(np.asarray(res.success)):.2f} %, status counts {status}, "
-            f"iterations mean {np.mean(np.asarray(res.iterations)):.1f}",
-            flush=True,
-        )
+    for lanes in [None] + [int(x) for x in args.lanes.split(",") if x]:
+        with settings(**({} if lanes is None else {"lanes": lanes})) as chosen:
+            for size in steady:
+                steady_row(chain, targets[:size], q0[:size], judge, limits, args.runs, chosen)
+
+
+def steady_row(chain, targets, q0, judge, limits, runs, chosen):
+    t, q = jax.device_put(targets), jax.device_put(q0)
+    start = time.perf_counter()
+    jax.block_until_ready(jk.ik(chain, t, q, restarts=32).q)
+    first = time.perf_counter() - start
+    times = []
+    for _ in range(runs):
+        start = time.perf_counter()
+        res = jk.ik(chain, t, q, restarts=32)
+        jax.block_until_ready(res.q)
+        times.append(time.perf_counter() - start)
+    ok = judged(judge, limits, targets, np.asarray(res.q))
+    status = np.bincount(np.asarray(res.status), minlength=5)
+    print(
+        f"steady, batch {len(targets)}, lanes {getattr(chosen, 'lanes', None)}: best {min(times) * 1e3:.3f} ms, "
+        f"median {np.median(times) * 1e3:.3f} ms (first call {first:.2f} s); success "
+        f"{100 * ok:.2f} % (judged), res.success {100 * np.mean(np.asarray(res.success)):.2f} %, "
+        f"status counts {status}, iterations mean {np.mean(np.asarray(res.iterations)):.1f}",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

@@ -46,10 +46,10 @@ for SECTION in "$@"; do
     fused-small)  # the same at batch 2000 only (a short call)
         run fused32-2000 $IK --n 2000 --restarts 32 --max-iters 20 --fused both $PEER
         ;;
-    compile)  # a first call's parts, new batch sizes, a new process with the persistent cache
-        run compile python3 device/compile.py --sizes 2000,5000,1e6 --steady 2000,1e6
-        run compile-cache-a python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
-        run compile-cache-b python3 device/compile.py --sizes 2000,2001 --cache-dir /tmp/jaxkin-cache
+    compile)  # a first call's parts, new batch sizes, the persistent cache in a new process
+        run compile python3 device/compile.py --sizes 2000,5000,1e6 --steady 2000,1e6 \
+            --lanes 8 --cache-dir /tmp/jaxkin-cache
+        run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         ;;
     fused-compile)  # the fused kernel alone at batch 2000: its compile time (the shortest call)
         run fused-2000 $IK --n 2000 --restarts 32 --max-iters 20 --fused on --no-peers
