@@ -148,7 +148,8 @@ def steady_row(chain, targets, q0, judge, limits, runs, chosen):
     ok = judged(judge, limits, targets, np.asarray(res.q))
     status = np.bincount(np.asarray(res.status), minlength=5)
     print(
-        f"steady, batch {len(targets)}, lanes {getattr(chosen, 'lanes', None)}: best {min(times) * 1e3:.3f} ms, "
+        f"steady, batch {len(targets)}, lanes {getattr(chosen, 'lanes', None)}: "
+        f"best {min(times) * 1e3:.3f} ms, "
         f"median {np.median(times) * 1e3:.3f} ms (first call {first:.2f} s); success "
         f"{100 * ok:.2f} % (judged), res.success {100 * np.mean(np.asarray(res.success)):.2f} %, "
         f"status counts {status}, iterations mean {np.mean(np.asarray(res.iterations)):.1f}",
