@@ -61,6 +61,8 @@ def _time_triton():
         start = time.perf_counter()
         out = compile_(platform, ir, *args, **kwargs)
         kernels.append((hashlib.sha1(bytes(ir)).hexdigest()[:10], time.perf_counter() - start))
+        if len(kernels) == 1:
+            print(f"the compile's result: {type(out)}, {[a for a in dir(out) if a[0] != '_']}")
         return out
 
     timed.timed = True

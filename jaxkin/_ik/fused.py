@@ -30,7 +30,7 @@ import numpy as np
 
 from .._math.so3 import log_entries
 from .._model.spatial import SpatialChain, joint_constants
-from . import lm
+from . import kernel_cache, lm
 from .seeds import pcg, seed_box
 
 # layout of the constants vector: per joint, the table c1, c0, c2 (27), the fixed shift
@@ -346,6 +346,7 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     if not interpret:
         from jax.experimental.pallas import triton as plt
 
+        kernel_cache.install()  # one Triton compile for every batch size
         params["compiler_params"] = plt.CompilerParams(num_warps=settings.warps, num_stages=1)
     spec = lambda width: pl.BlockSpec((None, width, per), lambda b: (b, 0, 0))  # noqa: E731
     q, it = pl.pallas_call(

@@ -1,0 +1,55 @@
+"""The memo of Pallas' Triton compile (`jaxkin._ik.kernel_cache`): one compile per
+kernel, in memory and, with JAX's persistent cache set, on disk for a new process."""
+
+from __future__ import annotations
+
+import types
+
+import pytest
+from jax._src.lib import triton
+
+from jaxkin._ik import kernel_cache
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    """A stand-in for the GPU compile that counts its calls (CPU here has none)."""
+    calls = []
+
+    def fake(platform, module, arch_name, *, num_warps, num_ctas, num_stages):
+        calls.append(bytes(module))
+        return types.SimpleNamespace(asm=f"ptx of {bytes(module)!r}", hsaco_path="", smem_bytes=64)
+
+    monkeypatch.setattr(triton, "compile", fake)
+    monkeypatch.setattr(kernel_cache, "_memo", {})
+    assert kernel_cache.install() and kernel_cache.install()  # idempotent
+    return calls
+
+
+def _compile(ir, warps=4):
+    return triton.compile("cuda", ir, "9.0", num_warps=warps, num_ctas=1, num_stages=1)
+
+
+def test_one_compile_per_kernel(counted):
+    first = _compile(b"kernel a")
+    assert _compile(b"kernel a") is first
+    assert counted == [b"kernel a"]
+    _compile(b"kernel b")
+    _compile(b"kernel a", warps=8)  # other options: another kernel
+    assert counted == [b"kernel a", b"kernel b", b"kernel a"]
+
+
+def test_kept_on_disk_for_a_new_process(counted, tmp_path, monkeypatch):
+    # where `jax_compilation_cache_dir` is set (not set here: it is the process's own)
+    folder = tmp_path / "jaxkin-triton"
+    monkeypatch.setattr(kernel_cache, "_folder", lambda: str(folder))
+    first = _compile(b"kernel a")
+    monkeypatch.setattr(kernel_cache, "_memo", {})  # a new process: the memory is empty
+    again = _compile(b"kernel a")
+    assert counted == [b"kernel a"]
+    assert (again.asm, again.smem_bytes) == (first.asm, first.smem_bytes)
+    [entry] = folder.iterdir()
+    entry.write_text("{broken")
+    monkeypatch.setattr(kernel_cache, "_memo", {})
+    _compile(b"kernel a")  # an unreadable entry is compiled again
+    assert counted == [b"kernel a", b"kernel a"]
