@@ -105,6 +105,7 @@ def _ik_problem(seed):
 def test_ik_does_not_recompile():
     target, q0 = _ik_problem(0)
     jk.ik(_planar(), target, q0, **IK_OPTS)  # warm-up
+    keys = [jax.random.key(seed) for seed in range(4)]  # made outside: jax's own compiles
     with compile_events() as seen:
         for seed in range(1, 4):
             target, q0 = _ik_problem(seed)
@@ -113,7 +114,7 @@ def test_ik_does_not_recompile():
                 chain,
                 target,
                 q0,
-                key=jax.random.key(seed),
+                key=keys[seed],
                 tol=10.0**-seed,
                 max_iters=20 * seed,
                 **IK_OPTS,
