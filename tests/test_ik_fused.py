@@ -400,3 +400,13 @@ def test_kernel_options(arm5, monkeypatch):
     assert np.all(np.asarray(res.success))
     tip = np.asarray(jk.end_effector(arm5, np.asarray(res.q, np.float64)))[:, :3, 3]
     np.testing.assert_array_less(np.linalg.norm(tip - target, axis=-1), 2e-4)
+
+
+def test_lanes_per_target():
+    """A power of 2 up to the seeds (Triton's block shapes), at most the setting."""
+    got = [_ik_fused.lanes_of(Settings(), s) for s in (1, 2, 3, 8, 33, 100)]
+    assert got == [1, 2, 4, 8, 32, 32]
+    assert _ik_fused.lanes_of(Settings(lanes=8), 33) == 8
+    for bad in (3, 0, True):
+        with pytest.raises(jk.JaxkinError, match="lanes"):
+            Settings(lanes=bad)
