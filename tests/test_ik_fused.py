@@ -184,7 +184,7 @@ def solved(arm5):
                 progress=progress,
             )  # fmt: skip
         )(poses, q0)
-        with settings(progress=progress, held_by="step"):
+        with settings(progress=progress):
             xla = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50)
         out[progress] = np.stack(q, -1), np.asarray(its), xla
     # 8 seeds on 4 lanes per target, drawn as `jk.ik` draws them

@@ -42,7 +42,8 @@ class Settings:
             effector; 1000 targets, restarts=32, 2-core Xeon: Panda 81 against 93 ms, UR5
             79 against 93 ms, the same success, 1 s less to compile), else "step" (a
             humanoid's hands and feet, 24 rows: 98.8 % against 99.1 %, where the joints'
-            coupling decides which limit holds), and "step" for the fused GPU kernel.
+            coupling decides which limit holds). The fused GPU kernel takes the same rule,
+            so that it solves as the XLA queue does (its residuals have 3 or 6 rows).
         kernel: "fused" (the GPU kernel of `jaxkin._ik.fused`; interpreted by Pallas on
             a CPU, for the tests) or "xla" (the work queue); None: fused where it
             applies (LM on a spatial chain on one CUDA GPU of capability >= 8.0).
@@ -112,9 +113,9 @@ def _kernel_from_env() -> str | None:
 
 def resolve(s: Settings, fused_applies: bool, rows: int = 6) -> Settings:
     """`s` with nothing left to the device: the plan by the default backend, the kernel
-    fused where `fused_applies` (and not turned off), the active set's test by the kernel
-    and the residual's `rows`."""
+    fused where `fused_applies` (and not turned off), the active set's test by the
+    residual's `rows`."""
     plan = s.plan or ("cpu" if jax.default_backend() == "cpu" else "accelerator")
     kernel = "fused" if fused_applies and s.kernel != "xla" else "xla"
-    held_by = s.held_by or ("gradient" if kernel == "xla" and rows <= 6 else "step")
+    held_by = s.held_by or ("gradient" if rows <= 6 else "step")
     return dataclasses.replace(s, plan=plan, kernel=kernel, held_by=held_by)

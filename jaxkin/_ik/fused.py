@@ -145,7 +145,7 @@ def draw_seed(c, n, words, k):
 
 
 def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progress=True,
-                  held_by="step"):  # fmt: skip
+                  held_by="gradient"):  # fmt: skip
     """Solve targets, each on `lanes` lanes that try its seeds side by side: lane l tries
     seeds l, l + lanes, ... (seed 0 is `q0`, the others drawn from `words`, as
     `jaxkin._ik.seeds.draw` does), and seeds above one that converged are not tried.
