@@ -291,7 +291,7 @@ def test_target_error_layout_and_its_derivative(loaded):
     tree, _, q, _, _ = loaded["mjcf"]
     k = len(tree.ee_names)
     q0 = jnp.asarray(q[0])
-    target = jk.end_effector(tree, q[1])
+    target = np.asarray(jk.end_effector(tree, q[1]))
     for kind, m in (("pose", 6), ("position", 3)):
         tgt = target if kind == "pose" else target[:, :3, 3]
         assert tree.target_kind(tgt) == (kind, 3 if kind == "pose" else 2)
@@ -299,32 +299,40 @@ def test_target_error_layout_and_its_derivative(loaded):
         def err(qq, kind=kind, tgt=tgt):
             return tree.target_error(kind, tgt, tree._end_effector(qq))
 
-        e = np.asarray(err(q0))
+        # one jitted program per kind (eagerly, each call re-traced the kernels' scans)
+        @jax.jit
+        def parts(q0, at, err=err, kind=kind):
+            rows = [tree.task_jacobian(kind, tree._ee_pose_jacobian(x)[1]) for x in (q0, at)]
+            return err(q0), rows[0], rows[1], jax.jacfwd(err)(at)
+
+        at = q0 if kind == "position" else jnp.asarray(q[1])
+        e, rows0, rows, derr = (np.asarray(x) for x in parts(q0, at))
         assert e.shape == (k * m,)
         pose = np.asarray(jk.end_effector(tree, q0))
         for i in range(k):
             np.testing.assert_allclose(
                 e[i * m : i * m + 3], target[i, :3, 3] - pose[i, :3, 3], rtol=0, atol=1e-15
             )
-        rows = tree.task_jacobian(kind, tree._ee_pose_jacobian(q0)[1])
-        assert rows.shape == (k * m, tree.dof)
-        at = q0 if kind == "position" else jnp.asarray(q[1])
-        rows = tree.task_jacobian(kind, tree._ee_pose_jacobian(at)[1])
-        np.testing.assert_allclose(jax.jacfwd(err)(at), -rows, rtol=0, atol=1e-12)
+        assert rows0.shape == (k * m, tree.dof)
+        np.testing.assert_allclose(derr, -rows, rtol=0, atol=1e-12)
 
 
 def test_interpolate_and_tangent_per_end_effector(loaded):
     tree, _, q, _, _ = loaded["mjcf"]
     a, b = jk.end_effector(tree, q[0]), jk.end_effector(tree, q[1])
-    np.testing.assert_allclose(tree.interpolate("pose", a, b, 0.0), a, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(tree.interpolate("pose", a, b, 1.0), b, rtol=0, atol=1e-15)
     h = 1e-6
-    mid = [tree.interpolate("pose", a, b, s) for s in (0.5 - h, 0.5 + h)]
-    tangent = tree.path_tangent("pose", a, b).reshape(len(tree.ee_names), 6)
-    np.testing.assert_allclose(
-        tree.twist_rows(tree.interpolate("pose", a, b, 0.5), (mid[1] - mid[0]) / (2 * h)),
-        tangent, rtol=0, atol=1e-8,
-    )  # fmt: skip
+
+    # one jitted program for the five points (s traced), instead of eager op by op
+    @jax.jit
+    def run(s):
+        at = jax.vmap(lambda s: tree.interpolate("pose", a, b, s))(s)
+        fd = tree.twist_rows(at[4], (at[3] - at[2]) / (2 * h))
+        return at, fd, tree.path_tangent("pose", a, b).reshape(len(tree.ee_names), 6)
+
+    at, fd, tangent = (np.asarray(x) for x in run(jnp.array([0.0, 1.0, 0.5 - h, 0.5 + h, 0.5])))
+    np.testing.assert_allclose(at[0], a, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(at[1], b, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(fd, tangent, rtol=0, atol=1e-8)
 
 
 def test_bad_input():
