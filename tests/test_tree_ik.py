@@ -22,7 +22,6 @@ from jaxkin._ik.parts import FIELD_RULES, combine, solve_parts
 from jaxkin._ik.result import IKResult
 from jaxkin._model.load import compile_model
 
-ARMS = ["left_gripper", "right_gripper"]
 ELBOW = ["left_gripper", "right_gripper", "left_lower_elbow"]
 BATCH, RESTARTS = 6, 8
 TOL = 1e-6  # jk.ik's default in float64
@@ -46,10 +45,12 @@ def _errors(ref, q, targets):
 
 @pytest.fixture(scope="module")
 def baxter():
-    """(tree, MjTreeFk, targets (B, 2, 4, 4), q0 (B, 14), result of solve_parts)."""
-    tree = jk.load(BAXTER, ee=ARMS)
+    """(tree, MjTreeFk, targets (B, 3, 4, 4), q0 (B, 14), result of solve_parts): both
+    grippers and the left elbow (`ELBOW`), solved once for the tests below (two part
+    solvers: the left arm's two poses, the right gripper's)."""
+    tree = jk.load(BAXTER, ee=ELBOW)
     ref = MjTreeFk(compile_model(BAXTER), tree)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(2)
     targets = ref(_sample(tree, rng, BATCH))
     q0 = _sample(tree, rng, BATCH)
     res = solve_parts(jk.ik, tree, targets, q0, restarts=RESTARTS)
@@ -99,7 +100,7 @@ def test_shared_joints_and_serial_chains_are_one_part():
 
 def test_a_part_solves_as_the_arm_alone_bit_for_bit(baxter):
     tree, _, targets, q0, res = baxter
-    assert res.q.shape == (BATCH, 14) and res.pos_error.shape == (BATCH, 2)
+    assert res.q.shape == (BATCH, 14) and res.pos_error.shape == (BATCH, 3)
     its = 0
     for p in tree.parts():
         alone = jk.load(BAXTER, ee=list(p.tree.ee_names))
@@ -126,12 +127,8 @@ def test_dual_arm_pose_pairs_reach_both_targets_by_mujoco(baxter):
 def test_an_elbow_target(baxter):
     """left_lower_elbow is an ancestor of left_gripper: both poses on the left arm's
     seven joints (the elbow's on its first four), the right gripper's on the right arm."""
-    tree = jk.load(BAXTER, ee=ELBOW)
-    ref = MjTreeFk(compile_model(BAXTER), tree)
-    rng = np.random.default_rng(2)
-    targets = ref(_sample(tree, rng, BATCH))
-    q0 = _sample(tree, rng, BATCH)
-    res = solve_parts(jk.ik, tree, targets, q0, restarts=RESTARTS)
+    tree, ref, targets, _, res = baxter
+    assert tree.ee_names == tuple(ELBOW)
     assert res.success.mean() >= 5 / 6 and res.pos_error.shape == (BATCH, 3)
     pos, rot = _errors(ref, res.q, targets)
     ok = np.asarray(res.success)
