@@ -5,8 +5,9 @@ Targets are C MuJoCo positions (`mj_kinematics`) of random in-limit configuratio
 tests/models/arm5.xml; the answers are checked with C MuJoCo again. A run killed
 from outside by SIGKILL once its first chunk file is on disk (26 chunks in all) and
 started again must write the same file, byte for byte, as an uninterrupted run. The
-one- and two-device runs start together; the killed run and its resume follow,
-compiled from the cache.
+one- and two-device runs start together, then the killed run (compiled from the cache):
+in a thread started when collection ends (conftest.py's `start_early`), beside the
+in-process tests; the resume follows in the fixture.
 """
 
 import errno
@@ -15,8 +16,10 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -69,32 +72,58 @@ def finish(proc):
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("cli_ik")
-    rng = np.random.default_rng(3)
-    model = mujoco.MjModel.from_xml_path(MODEL)
-    lo = np.where(model.jnt_limited, model.jnt_range[:, 0], -np.pi)
-    hi = np.where(model.jnt_limited, model.jnt_range[:, 1], np.pi)
-    targets = mujoco_poses(rng.uniform(lo, hi, (N, model.njnt)))[:, :3, 3]
-    np.savetxt(tmp / "pos.csv", targets, delimiter=",", header="x,y,z", comments="")
-    ik = ["ik", "--model", MODEL, "--ee", "tool", "--targets", str(tmp / "pos.csv"), *CHUNK]
-    ik += ["--restarts", "1"]
+_STARTED: dict = {}
+
+
+def _first_runs(tmp, ik, done):
+    """The subprocess runs that need nothing from this process, in order: the one- and
+    two-device runs together, then the killed run (compiled from the first's cache)."""
     two = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     first = {
         "full": start([*ik, "--out", str(tmp / "full.npz")], tmp),
         "two_devices": start([*ik, "--out", str(tmp / "two.npz")], tmp, two),
     }
-    done = {name: finish(proc) for name, proc in first.items()}
-    # after "full": the compiled program comes from the cache
-    out = ["--out", str(tmp / "resumed.npz")]
+    done.update({name: finish(proc) for name, proc in first.items()})
     partial = tmp / "resumed.npz.partial"
+    out = ["--out", str(tmp / "resumed.npz")]
     done["killed"] = kill_after_first_chunk(start([*ik, *out], tmp), partial)
     done["partial_files"] = sorted(os.listdir(partial)) if partial.is_dir() else []
-    done["other_options"] = run_main([*ik[:-1], "2", *out])  # refuses before compiling
+
+
+def start_early():
+    """(thread, {name: result}, folder, targets, ik arguments): the runs of `_first_runs`,
+    started once in a thread (by conftest.py when collection ends, so that they run
+    beside the in-process tests instead of this module's fixture waiting for them)."""
+    if not _STARTED:
+        tmp = Path(tempfile.mkdtemp(prefix="jaxkin-cli-ik-"))
+        rng = np.random.default_rng(3)
+        model = mujoco.MjModel.from_xml_path(MODEL)
+        lo = np.where(model.jnt_limited, model.jnt_range[:, 0], -np.pi)
+        hi = np.where(model.jnt_limited, model.jnt_range[:, 1], np.pi)
+        targets = mujoco_poses(rng.uniform(lo, hi, (N, model.njnt)))[:, :3, 3]
+        np.savetxt(tmp / "pos.csv", targets, delimiter=",", header="x,y,z", comments="")
+        ik = ["ik", "--model", MODEL, "--ee", "tool", "--targets", str(tmp / "pos.csv"), *CHUNK]
+        ik += ["--restarts", "1"]
+        done: dict = {}
+        thread = threading.Thread(target=_first_runs, args=(tmp, ik, done), daemon=True)
+        thread.start()
+        _STARTED["run"] = (thread, done, tmp, targets, ik)
+    return _STARTED["run"]
+
+
+@pytest.fixture(scope="module")
+def runs():
+    thread, done, tmp, targets, ik = start_early()
+    thread.join()
+    assert {"full", "two_devices", "killed", "partial_files"} <= set(done), "the runs failed"
+    # then, in this process and in order: other options on the killed run's partial
+    # folder (refused before compiling), and the resume
+    out = ["--out", str(tmp / "resumed.npz")]
+    done["other_options"] = run_main([*ik[:-1], "2", *out])
     done["resume"] = finish(start([*ik, *out], tmp))
-    done["partial_after"] = partial.exists()
-    return done, tmp, targets
+    done["partial_after"] = (tmp / "resumed.npz.partial").exists()
+    yield done, tmp, targets
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def kill_after_first_chunk(proc, partial):
