@@ -4,8 +4,8 @@ References: the same pipeline run eagerly, one goal set at a time (the jitted an
 vmapped programs must give its numbers), and FK of the IK answer hitting the goals.
 
 Compiles dominate here (an MJX step takes seconds on a CPU): each chain runs one short
-motion (2 waypoints, 0.5 s segments at 100 Hz: T = 101 ticks) in three programs, the
-eager kernel (batch 1), one jit and one jit of vmap (batch 2), each compiled once. The
+motion (2 waypoints, 0.5 s segments at 100 Hz: T = 101 ticks) in two programs, the
+eager kernel (batch 1) and one jit of vmap (batch 2), each compiled once. The
 planar arm, T and the batch sizes are test_sim_replay's (its 2R arm, 101 ticks, batch 1
 and 2), so the eager replay kernels compiled here are the ones it uses: one compile each
 in the suite (the kernel's scan length does not change its compile time, only its key).
@@ -94,17 +94,13 @@ def test_eager_pipeline_reaches_the_goals(case, eager):
         assert np.all(np.isfinite(np.asarray(rep.q)))
 
 
-@pytest.mark.parametrize("case", ["planar"], indirect=True)  # the loaded chain: below
-def test_one_jit_equals_eager(case, eager):
-    """Failed before #17.5: "t must be concrete (replay reads the control rate from it)"."""
-    _, goals, _, pipeline = case
-    res, rep = jax.jit(pipeline)(jnp.asarray(goals[0]))
-    np.testing.assert_allclose(res.q, eager[0][0].q, rtol=1e-12, atol=1e-12)
-    _assert_same(rep, eager[0][2])
-
-
 def test_vmap_under_jit_equals_each_alone(case, eager):
-    """The whole pipeline of a batch of goal sets in one jitted, vmapped program."""
+    """The whole pipeline of a batch of goal sets in one jitted, vmapped program.
+
+    Under `jax.vmap` the pipeline is traced with one goal set's shapes, as under a plain
+    `jax.jit` (t traced: before #17.5 this failed with "t must be concrete (replay reads
+    the control rate from it)"), so this program also stands for the one-jit case; a
+    separate `jax.jit(pipeline)` compiled a second MJX program for the same check."""
     _, goals, _, pipeline = case
     res, rep = jax.jit(jax.vmap(pipeline))(jnp.asarray(goals))
     assert rep.q.shape[0] == len(goals)
