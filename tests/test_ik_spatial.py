@@ -166,10 +166,12 @@ def test_chunks_equal_one_call_bitwise(robots):
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_non_finite_pose(robots, bad):
-    chain, _, _, poses, _ = robots["arm5"]
+    chain, _, _, poses, q0 = robots["arm5"]
     target = poses[0].copy()
     target[0, 3] = bad
-    res = jk.ik(chain, target, restarts=RESTARTS)  # the one-target solver of the loop
+    # the one-target solver of the loop in test_batch_shape_and_loop (a q0 as there: the
+    # default q0 would be another program)
+    res = jk.ik(chain, target, q0[0], restarts=RESTARTS)
     assert not bool(res.success)
     assert np.all(np.isfinite(np.asarray(res.q)))
     assert within_limits(chain, res.q)
