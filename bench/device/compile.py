@@ -107,7 +107,9 @@ def main() -> None:
     start = time.perf_counter()
     chain, targets, q0, judge, limits = problem(max(sizes + [args.steady]))
     print(f"jk.load and the problem: {time.perf_counter() - start:.2f} s")
-    print("| batch | first call | trace | lower | of it Triton | XLA compile | kernel IR | success |")
+    print(
+        "| batch | first call | trace | lower | of it Triton | XLA compile | kernel IR | success |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for size in sizes:
         spent.clear()
