@@ -83,6 +83,8 @@ def _first_runs(tmp, ik, done):
         "full": start([*ik, "--out", str(tmp / "full.npz")], tmp),
         "two_devices": start([*ik, "--out", str(tmp / "two.npz")], tmp, two),
     }
+    for proc in first.values():  # below the in-process tests: they take the idle cycles
+        os.setpriority(os.PRIO_PROCESS, proc.pid, 10)
     done.update({name: finish(proc) for name, proc in first.items()})
     partial = tmp / "resumed.npz.partial"
     out = ["--out", str(tmp / "resumed.npz")]
