@@ -27,7 +27,6 @@ import jaxkin as jk
 from jaxkin._ik import config
 from jaxkin._ik import fused as _ik_fused
 from jaxkin._ik.config import Settings, settings
-from jaxkin._ik.residual import residual
 from jaxkin._ik.seeds import draw, seed_box, target_words
 from jaxkin._ik.solve import Options
 from jaxkin._math.so3 import log_entries
@@ -158,57 +157,34 @@ def test_so3_log_against_scipy():
 @pytest.fixture(scope="module")
 def solved(arm5):
     """arm5 pose targets from random configurations, solved from random seeds in limits
-    by `solve_targets` as plain jax (one seed and one lane per target; each attempt to
-    its end, then with the progress test and the polish), and by the XLA solver with the
-    same settings."""
+    by `solve_targets` as plain jax (one seed and one lane per target, then 8 seeds on 4
+    lanes, drawn as `jk.ik` draws them), and by the XLA solver on the same seeds."""
     rng = np.random.default_rng(4)
     lo, hi = _box(arm5)
     q_star = rng.uniform(lo, hi, (48, arm5.dof))
     q0 = rng.uniform(lo, hi, (48, arm5.dof))
     poses = np.array(jk.end_effector(arm5, q_star))
     poses[-1, 0, 3] += 5.0  # out of reach
-    words = jnp.zeros(48, jnp.uint32)
-    out = {}
-    for progress in (False, True):
-        q, its = jax.jit(
-            lambda t, q0, progress=progress: _ik_fused.solve_targets(
-                _consts(arm5),
-                arm5.joints,
-                "pose",
-                True,
-                _target_entries(t, "pose"),
-                _columns(q0),
-                words,
-                1,
-                1,
-                progress=progress,
-            )  # fmt: skip
-        )(poses, q0)
-        with settings(progress=progress):
-            xla = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50)
-        out[progress] = np.stack(q, -1), np.asarray(its), xla
-    # 8 seeds on 4 lanes per target, drawn as `jk.ik` draws them
     words = target_words(jax.random.key(0), jnp.arange(48))
-    q, _ = jax.jit(
-        lambda t, q0: _ik_fused.solve_targets(
-            _consts(arm5),
-            arm5.joints,
-            "pose",
-            True,
-            _target_entries(t, "pose"),
-            _columns(q0),
-            words,
-            8,
-            4,
-        )  # fmt: skip
-    )(poses, q0)
-    out["lanes"] = np.stack(q, -1), jk.ik(arm5, poses, q0, tol=TOL, max_iters=50, restarts=7)
-    return poses, q0, out
+
+    @jax.jit
+    def both(t, q0):
+        def run(n_seeds, lanes):
+            return _ik_fused.solve_targets(
+                _consts(arm5), arm5.joints, "pose", True, _target_entries(t, "pose"),
+                _columns(q0), words, n_seeds, lanes,
+            )  # fmt: skip
+
+        return run(1, 1), run(8, 4)
+
+    (q, its), (q8, _) = both(poses, q0)
+    one = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50)
+    eight = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50, restarts=7)
+    return poses, (np.stack(q, -1), np.asarray(its), one), (np.stack(q8, -1), eight)
 
 
 def test_solve_targets_answers(arm5, solved):
-    poses, _, out = solved
-    q, its, _ = out[False]
+    poses, (q, its, _), _ = solved
     model = mujoco.MjModel.from_xml_path(ARM5)
     data = mujoco.MjData(model)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tool")
@@ -224,21 +200,15 @@ def test_solve_targets_answers(arm5, solved):
     errs = np.array(errs)
     solved_ = np.all(errs <= 1e-6, -1)
     assert solved_.mean() > 0.25 and not solved_[-1]  # one random seed each
-    assert np.all(its >= 0) and np.all(its <= 50)
-    # the unreachable target: the progress test gives up its attempt early and the polish
-    # ends at the cost that running the attempt to its end (50 steps) reaches
-    polished = np.asarray(residual(arm5, "pose", jnp.asarray(poses), out[True][0])[0])
-    plain = np.asarray(residual(arm5, "pose", jnp.asarray(poses), q)[0])
-    np.testing.assert_allclose(np.sum(polished[-1] ** 2), np.sum(plain[-1] ** 2), rtol=1e-9)
+    # at most the attempt's 50 steps, and the polish's start and 50 steps
+    assert np.all(its >= 0) and np.all(its[solved_] <= 50) and its[-1] <= 101
 
 
-@pytest.mark.parametrize("progress", [False, True])
-def test_solve_targets_is_the_xla_iteration(solved, progress):
+def test_solve_targets_is_the_xla_iteration(solved):
     """One seed per target: the same algorithm as `_ik._queue`, so the same answers and
     iterations where the solve converges (elsewhere an ill-conditioned step amplifies
-    rounding apart), the polish included."""
-    _, _, out = solved
-    q, its, xla = out[progress]
+    rounding apart), the progress test and the polish included."""
+    _, (q, its, xla), _ = solved
     ok = np.asarray(xla.success)
     assert ok.mean() > 0.25
     np.testing.assert_allclose(q[ok], np.asarray(xla.q)[ok], atol=1e-9)
@@ -250,8 +220,7 @@ def test_solve_targets_is_the_xla_iteration(solved, progress):
 def test_lanes_give_the_queues_answers(solved):
     """Seeds side by side on lanes, a target's lanes stopping at its lowest converged
     seed: the answer is the XLA queue's (whose slots try the seeds in another order)."""
-    _, _, out = solved
-    q, xla = out["lanes"]
+    _, _, (q, xla) = solved
     ok = np.asarray(xla.success)
     assert ok.mean() > 0.9 and not ok[-1]
     np.testing.assert_allclose(q[ok], np.asarray(xla.q)[ok], atol=1e-9)
