@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from .._math.linalg import dot_short, spd_solve
+from .._math.trig import bounded_angles
 from . import lm
 from .residual import Goal, residual
 from .residual import converged as within_tol
@@ -260,7 +261,8 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
     def busy(s):
         return jnp.any(s["load"] | (s["idx"] < size))
 
-    s = jax.lax.while_loop(busy, body, state)
+    with bounded_angles():  # the loop's angles stay small; the answers are judged outside
+        s = jax.lax.while_loop(busy, body, state)
     solved = s["win"] < none
     last = jnp.where(solved, s["win"], none - 1)
     its = jnp.sum(jnp.where(seed_ids <= last[:, None], s["its"], 0), 1)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -19,7 +22,11 @@ def wrap(angle):
 POLY_RANGE = 8192.0
 
 
-@jax.custom_jvp
+_range_checked: contextvars.ContextVar[bool] = contextvars.ContextVar(
+    "jaxkin_sincos_range_checked", default=True
+)
+
+
 def sincos(x):
     """(sin x, cos x), vectorizable: XLA's CPU backend calls scalar libm for jnp.sin/cos.
 
@@ -29,17 +36,48 @@ def sincos(x):
     batch it sees whole), so a huge finite angle anywhere costs the libm path for that
     call (its other elements may then move by an ulp) but never a wrong answer: against
     NumPy in float64 the result is within 1 eps (float eps) for any finite x, NaN for NaN
-    or +-inf.
-    The derivative is defined as (cos x, -sin x) of the same values.
+    or +-inf. Traced inside `bounded_angles`, the CPU takes the polynomial without the
+    check. The derivative is defined as (cos x, -sin x) of the same values.
     """
+    return _sincos_checked(x) if _range_checked.get() else _sincos_bounded(x)
+
+
+@contextlib.contextmanager
+def bounded_angles():
+    """Inside this block (while tracing), `sincos` skips its range check on a CPU: for the
+    IK solver's loop, whose angles start in the joints' seed box and move by damped steps.
+    The check is a `lax.cond` in every iteration: without it the Panda's default solve
+    compiles ~0.1 s faster (2.64 against 2.72-2.78 s in one process, 2-core Xeon). Beyond
+    `POLY_RANGE` the polynomial loses digits (finite, but no sine at 1e9 in float32);
+    the solver's answers are judged outside the loop, with the check."""
+    token = _range_checked.set(False)
+    try:
+        yield
+    finally:
+        _range_checked.reset(token)
+
+
+@jax.custom_jvp
+def _sincos_checked(x):
     return _sincos_values(x)
 
 
-@sincos.defjvp
-def _sincos_jvp(primals, tangents):
-    (x,), (dx,) = primals, tangents
-    s, c = sincos(x)
-    return (s, c), (c * dx, -s * dx)
+@jax.custom_jvp
+def _sincos_bounded(x):
+    return jax.lax.platform_dependent(x, cpu=_sincos_poly, default=_libm)
+
+
+def _jvp_of(values):
+    def jvp(primals, tangents):
+        (x,), (dx,) = primals, tangents
+        s, c = values(x)
+        return (s, c), (c * dx, -s * dx)
+
+    return jvp
+
+
+_sincos_checked.defjvp(_jvp_of(_sincos_checked))
+_sincos_bounded.defjvp(_jvp_of(_sincos_bounded))
 
 
 def _libm(x):
