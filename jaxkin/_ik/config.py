@@ -49,8 +49,8 @@ class Settings:
             applies (LM on a spatial chain on one CUDA GPU of capability >= 8.0).
         block, warps: lanes (GPU threads) per fused kernel program and its warps.
         lanes: the fused kernel's lanes per target (a power of 2; fewer where the target
-            has fewer seeds): lane l tries seeds l, l + lanes, ..., and a target's lanes
-            stop once one converges.
+            has fewer seeds): lane l tries seeds l, l + lanes, ..., and no seed above the
+            lowest one that converged is tried.
         progress: LM gives up an attempt whose cost stops falling fast
             (`jaxkin._ik.lm.slow`) and, where no seed converges, polishes the best one to
             the end; False: every attempt runs to its end (`lm.stalled` or max_iters).
