@@ -51,6 +51,9 @@ for SECTION in "$@"; do
             --cache-dir /tmp/jaxkin-cache
         run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         ;;
+    lanes)  # the fused kernel's lanes per target: 8 against the default 32
+        run lanes python3 device/compile.py --sizes 2000 --steady 2000,1e6 --lanes 8
+        ;;
     fused-compile)  # the fused kernel alone at batch 2000: its compile time (the shortest call)
         run fused-2000 $IK --n 2000 --restarts 32 --max-iters 20 --fused on --no-peers
         ;;
