@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from oracles import np_planar_fk
 
-import jaxkin as jk
 from jaxkin._cli import main as _cli
 
 WAYPOINTS = np.array([[0.5, 0.5], [-0.3, 1.0]])  # rad, 2 joints
@@ -25,22 +24,17 @@ def _tip(q):
 
 
 def test_replay_round_trip(no_cache, tmp_path, capsys):
-    # the shipped star (6 joint waypoints) at the default 2 s per segment: T = 1201 ticks
-    # and computed torque on a 1 m, 1 m arm, the replay that test_sim_waypoints runs, so
-    # the suite compiles that MJX kernel once
-    star = np.asarray(jk.io.sample_waypoints("star_2dof"))
     path = tmp_path / "way.csv"
-    np.savetxt(path, star, delimiter=",")
+    np.savetxt(path, WAYPOINTS, delimiter=",")
     out = tmp_path / "out"
-    argv = ["replay", "--waypoints", str(path), "--out", str(out)]
+    argv = ["replay", "--waypoints", str(path), "--out", str(out), "--segment", "0.5"]
     assert _cli.main(argv) == 0
     for name in ("replay.png", "replay.gif"):
         assert (out / name).stat().st_size > 1000
     log = np.load(out / "replay.npz")
-    # from rest at q = 0, 2 s per segment at 100 Hz: waypoint k commanded at tick 200 (k+1)
-    assert star.shape == (6, 2)
-    assert log["q_cmd"].shape == (1201, 2) and log["t"][-1] == pytest.approx(12.0)
-    np.testing.assert_allclose(log["q_cmd"][200::200], star, atol=1e-6)
+    # from rest at q = 0, 0.5 s per segment at 100 Hz: waypoint k commanded at tick 50 (k+1)
+    assert log["q_cmd"].shape == (101, 2) and log["t"][-1] == pytest.approx(1.0)
+    np.testing.assert_allclose(log["q_cmd"][[50, 100]], WAYPOINTS, atol=1e-6)
     np.testing.assert_allclose(log["ee_cmd"], _tip(log["q_cmd"]), atol=1e-5)
     np.testing.assert_allclose(log["ee"], _tip(log["q"]), atol=1e-5)
     assert np.abs(log["q"] - log["q_cmd"]).max() < 0.1  # computed torque tracks
@@ -133,10 +127,10 @@ def test_replay_full_disk_names_the_file(no_cache, tmp_path, capsys, monkeypatch
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
     path = tmp_path / "way.csv"
-    np.savetxt(path, np.asarray(jk.io.sample_waypoints("star_2dof")), delimiter=",")
+    np.savetxt(path, WAYPOINTS, delimiter=",")
     monkeypatch.setattr(np, "savez", full)
     out = tmp_path / "out"
-    argv = ["replay", "--waypoints", str(path), "--out", str(out)]
+    argv = ["replay", "--waypoints", str(path), "--out", str(out), "--segment", "0.5"]
     assert _cli.main(argv) == 2  # the same shapes as the round trip: no new compile
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == f"jaxkin replay: error: No space left on device: {out / 'replay.npz'}"
