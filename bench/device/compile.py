@@ -28,6 +28,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "peers"))
 from _common import environment, panda_urdf  # noqa: E402
+from bench_ik import judge  # noqa: E402
 from run_peers import UrdfChain  # noqa: E402
 
 import jaxkin as jk  # noqa: E402
@@ -74,22 +75,17 @@ def problem(n):
     chain = jk.load(urdf, ee="panda_link8")
     lo, hi = (np.asarray(x, np.float64) for x in np.asarray(chain.limits).T)
     rng = np.random.default_rng(0)
-    judge = UrdfChain(urdf, "panda_link8")
+    ref = UrdfChain(urdf, "panda_link8")
     q_true = rng.uniform(lo, hi, (n, chain.dof))
-    targets = judge.fk(q_true).astype(np.float32)
+    targets = ref.fk(q_true).astype(np.float32)
     q0 = rng.uniform(lo, hi, (n, chain.dof)).astype(np.float32)
-    return chain, targets, q0, judge, (lo, hi)
+    return chain, targets, q0, ref, (lo, hi)
 
 
-def judged(judge, limits, targets, q):
-    """Success by the NumPy URDF chain: 1 mm, 1 degree, inside the limits."""
-    got = judge.fk(np.asarray(q, np.float64))
-    pos = np.linalg.norm(got[:, :3, 3] - targets[:, :3, 3], axis=-1)
-    rel = np.einsum("bji,bjk->bik", got[:, :3, :3], targets[:, :3, :3].astype(np.float64))
-    ang = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
-    lo, hi = limits
-    inside = np.all((q >= lo - 1e-6) & (q <= hi + 1e-6), -1)
-    return np.mean((pos <= 1e-3) & (ang <= np.deg2rad(1.0)) & inside)
+def judged(ref, limits, targets, q):
+    """The fraction solved by bench_ik's judge (the NumPy URDF chain: 1 mm, 1 degree,
+    inside the limits)."""
+    return np.mean(judge(ref, q, targets, *limits)[0])
 
 
 def main() -> None:
@@ -110,7 +106,7 @@ def main() -> None:
     sizes = [int(float(s)) for s in args.sizes.split(",") if s]
     start = time.perf_counter()
     steady = [int(float(s)) for s in args.steady.split(",") if s]
-    chain, targets, q0, judge, limits = problem(max(sizes + steady))
+    chain, targets, q0, ref, limits = problem(max(sizes + steady))
     print(f"jk.load and the problem: {time.perf_counter() - start:.2f} s")
     print("| batch | first call | trace | lower | of it Triton | XLA | kernel IR | success |")
     print("|---|---|---|---|---|---|---|---|")
@@ -124,7 +120,7 @@ def main() -> None:
         new = kernels[done:]
         tri = sum(s for _, s in new)
         ir = ", ".join(h for h, _ in new) or "none compiled"
-        ok = judged(judge, limits, targets[:size], np.asarray(res.q))
+        ok = judged(ref, limits, targets[:size], np.asarray(res.q))
         print(
             f"| {size} | {wall:.2f} s | {spent['trace']:.2f} s | {spent['lower']:.2f} s "
             f"| {tri:.2f} s | {spent['xla']:.2f} s | {ir} | {100 * ok:.2f} % |",
@@ -133,10 +129,10 @@ def main() -> None:
     for lanes in [None] + [int(x) for x in args.lanes.split(",") if x]:
         with settings(**({} if lanes is None else {"lanes": lanes})) as chosen:
             for size in steady:
-                steady_row(chain, targets[:size], q0[:size], judge, limits, args.runs, chosen)
+                steady_row(chain, targets[:size], q0[:size], ref, limits, args.runs, chosen)
 
 
-def steady_row(chain, targets, q0, judge, limits, runs, chosen):
+def steady_row(chain, targets, q0, ref, limits, runs, chosen):
     t, q = jax.device_put(targets), jax.device_put(q0)
     start = time.perf_counter()
     jax.block_until_ready(jk.ik(chain, t, q, restarts=32).q)
@@ -147,7 +143,7 @@ def steady_row(chain, targets, q0, judge, limits, runs, chosen):
         res = jk.ik(chain, t, q, restarts=32)
         jax.block_until_ready(res.q)
         times.append(time.perf_counter() - start)
-    ok = judged(judge, limits, targets, np.asarray(res.q))
+    ok = judged(ref, limits, targets, np.asarray(res.q))
     status = np.bincount(np.asarray(res.status), minlength=5)
     print(
         f"steady, batch {len(targets)}, lanes {getattr(chosen, 'lanes', None)}: "
