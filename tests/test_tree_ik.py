@@ -159,24 +159,12 @@ def test_floating_humanoid_reaches_sampled_hands_and_feet():
     np.testing.assert_allclose(res.pos_error, pos, rtol=0, atol=SLACK)
 
 
-@dataclasses.dataclass(frozen=True)
-class _WithStatus:
-    """An IKResult with one more field, as the solver may grow."""
-
-    q: jax.Array
-    success: jax.Array
-    pos_error: jax.Array
-    rot_error: jax.Array
-    iterations: jax.Array
-    status: jax.Array
-
-
 def test_combine_follows_the_rule_table_for_every_field():
     assert {f.name for f in dataclasses.fields(IKResult)} <= set(FIELD_RULES)
     tree = jk.load(BAXTER, ee=ELBOW)
     parts = tree.parts()  # joints: left 7..13, right 0..6; ees: left (0, 2), right (1,)
     results = [
-        _WithStatus(
+        IKResult(
             q=jnp.full((2, len(p.joints)), i + 1.0),
             success=jnp.array([True, i == 0]),
             pos_error=jnp.full((2, len(p.ees)), 10.0 * (i + 1)),
@@ -187,7 +175,7 @@ def test_combine_follows_the_rule_table_for_every_field():
         for i, p in enumerate(parts)
     ]
     out = combine(parts, results)
-    assert isinstance(out, _WithStatus)
+    assert isinstance(out, IKResult)
     np.testing.assert_array_equal(out.q[0], [2.0] * 7 + [1.0] * 7)
     np.testing.assert_array_equal(out.pos_error[0], [10.0, 20.0, 10.0])
     np.testing.assert_array_equal(out.success, [True, False])
