@@ -155,10 +155,19 @@ def test_so3_log_against_scipy():
 
 
 @pytest.fixture(scope="module")
-def solved(arm5):
-    """arm5 pose targets from random configurations, solved from random seeds in limits
-    by `solve_targets` as plain jax (one seed and one lane per target, then 8 seeds on 4
-    lanes, drawn as `jk.ik` draws them), and by the XLA solver on the same seeds."""
+def arm5_wrap(arm5):
+    """arm5 with its last joint's limits widened to +-2 pi, so that it wraps round
+    (`jaxkin._ik.lm.wrapping`)."""
+    return dataclasses.replace(arm5, limits=arm5.limits.at[4].set(jnp.array([-6.3, 6.3])))
+
+
+@pytest.fixture(scope="module")
+def solved(arm5_wrap):
+    """arm5 (with a wrapping joint) pose targets from random configurations, solved from
+    random seeds in limits by `solve_targets` as plain jax (one seed and one lane per
+    target, then 8 seeds on 4 lanes, drawn as `jk.ik` draws them), and by the XLA solver
+    on the same seeds."""
+    arm5 = arm5_wrap
     rng = np.random.default_rng(4)
     lo, hi = _box(arm5)
     q_star = rng.uniform(lo, hi, (48, arm5.dof))
@@ -183,7 +192,8 @@ def solved(arm5):
     return poses, (np.stack(q, -1), np.asarray(its), one), (np.stack(q8, -1), eight)
 
 
-def test_solve_targets_answers(arm5, solved):
+def test_solve_targets_answers(arm5_wrap, solved):
+    arm5 = arm5_wrap
     poses, (q, its, _), _ = solved
     model = mujoco.MjModel.from_xml_path(ARM5)
     data = mujoco.MjData(model)

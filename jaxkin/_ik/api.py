@@ -178,7 +178,11 @@ def ik(
       1 / (2 |J|_F^2), then Barzilai-Borwein step sizes, halved after a step that does not
       lower the cost). With a fixed `step`, every step is taken, as in the course.
     - `limits`: keep joints within `chain.limits` (steps are projected onto them) and
-      count a solution outside them as a failure.
+      count a solution outside them as a failure. An R joint whose limits hold a whole
+      turn (a UR arm's +-2 pi) wraps round by 2 pi instead of stopping at a limit (the
+      pose is the same): on 1000 random UR5 poses a first seed converged 90 % of the time
+      against 54 % when it stopped (bench/README.md). A leader of coupled joints never
+      wraps, since its followers need not repeat every turn.
     - `chunk_size`: solve C targets at a time (bounded memory), with the same answers,
       bit for bit, as one call: a target's seeds are drawn by its index in the whole
       batch, and the solver sums in order, so its rounding does not depend on the chunk.

@@ -183,8 +183,14 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
     def of_lane(x, pick):  # (T,): x of lane `pick` (one per target)
         return jnp.sum(jnp.where(lane == pick, x, jnp.zeros_like(x)), axis=1)
 
+    # a joint whose limits hold a whole turn wraps round (`lm.wrapping`): a spatial
+    # chain's R joints repeat every turn
+    wrap = [lm.wrapping(lo[k], hi[k], joints[k] == "R") for k in range(n)]
+    held = [lm.held_bounds(lo[k], hi[k], wrap[k]) for k in range(n)]
+    held_lo, held_hi = [b[0] for b in held], [b[1] for b in held]
+
     def project(q):
-        return [jnp.clip(q[k], lo[k], hi[k]) for k in range(n)] if limits else q
+        return [lm.into_limits(q[k], lo[k], hi[k], wrap[k]) for k in range(n)] if limits else q
 
     def evaluate(q):
         e, jac = residual(c, joints, kind, t, q)
@@ -199,7 +205,7 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
     def propose(q, e, jac, lam):
         if not limits:
             return lm.propose(jac, e, lam, eps)
-        return lm.propose(jac, e, lam, eps, q, lo, hi, held_by)
+        return lm.propose(jac, e, lam, eps, q, held_lo, held_hi, held_by)
 
     def best_lane(h, k):  # the lane of least cost h, then of lowest attempt k
         low = per_target(jnp.min, h)

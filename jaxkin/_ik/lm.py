@@ -13,6 +13,7 @@ CPU backend runs 2x faster than these entries on (B,) columns.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from .._math.linalg import spd_solve_entries
 
@@ -34,6 +35,29 @@ FLAT = 1e-12
 #: local minimum or along a limit); rejected steps while the damping adapts defer it, up
 #: to 2 WINDOW iterations
 WINDOW, RATIO = 4, 0.5
+
+
+def wrapping(lo, hi, periodic):
+    """Whether a joint wraps round instead of stopping at its limits: a joint whose
+    kinematics repeat every turn (`periodic`, `jaxkin._model.chain.Chain.periodic`) and
+    whose range holds a whole turn, so that every angle has an equal one inside it (a UR
+    arm's +-2 pi joints). Elementwise on lo, hi (traced or not)."""
+    return periodic & (hi - lo >= 2 * np.pi)
+
+
+def into_limits(q, lo, hi, wrap):
+    """q moved into [lo, hi]: a wrapping joint (`wrapping`) by whole turns, the others
+    clipped. Elementwise (q (..., n) against (n,) bounds, or entries against scalars)."""
+    turn = 2 * np.pi
+    over = jnp.ceil((q - hi) / turn)
+    under = jnp.ceil((lo - q) / turn)
+    turned = jnp.where(q > hi, q - turn * over, jnp.where(q < lo, q + turn * under, q))
+    return jnp.clip(jnp.where(wrap, turned, q), lo, hi)
+
+
+def held_bounds(lo, hi, wrap):
+    """The bounds the active set tests (`propose`): none for a wrapping joint."""
+    return jnp.where(wrap, -jnp.inf, lo), jnp.where(wrap, jnp.inf, hi)
 
 
 def step(jac, e, lam, eps):

@@ -39,10 +39,12 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
         # a locked joint (inactive, or lower == upper) gets a zero Jacobian column, so
         # every step leaves it; an inactive one is not projected either
         movable = (active & (lo < hi))[None, None, :]
+    wrap = lm.wrapping(lo, hi, chain.periodic)
+    held_lo, held_hi = lm.held_bounds(lo, hi, wrap)
     if opts.limits and active is not None:
-        project = lambda q: jnp.where(active, jnp.clip(q, lo, hi), q)  # noqa: E731
+        project = lambda q: jnp.where(active, lm.into_limits(q, lo, hi, wrap), q)  # noqa: E731
     elif opts.limits:
-        project = lambda q: jnp.clip(q, lo, hi)  # noqa: E731
+        project = lambda q: lm.into_limits(q, lo, hi, wrap)  # noqa: E731
     else:
         project = lambda q: q  # noqa: E731
     eps = jnp.finfo(dt).eps
@@ -89,7 +91,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
             if opts.limits:  # `lm.propose`'s active set, in array form
                 if held_by == "gradient":
                     dq = _jt_e(jac, e)
-                held = ((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))
+                held = ((q <= held_lo) & (dq < 0)) | ((q >= held_hi) & (dq > 0))
                 free = lm_step(jnp.where(held[:, None, :], 0.0, jac), e, s["lam"])
                 dq = jnp.where(held, 0.0, free)
             return dq

@@ -76,6 +76,13 @@ class Chain:
         """(n,) bool, True for R joints (static)."""
         return np.array([j == "R" for j in self.joints])
 
+    @property
+    def periodic(self) -> np.ndarray:
+        """(n,) bool, True for joints whose every kinematic quantity repeats when the joint
+        turns by 2 pi (static): the R joints. IK wraps such a joint round where its
+        limits hold a whole turn (`jaxkin._ik.lm.wrapping`)."""
+        return self.revolute
+
     # -- kinematics kernels: q (..., n), already checked --------------------------------
 
     def _frames(self, q):

@@ -108,6 +108,13 @@ class SpatialTree(Chain):
         return () if self.serial else (len(self.ee_names),)
 
     @property
+    def periodic(self) -> np.ndarray:
+        """(n,) bool: the R joints that drive one tree joint alone (a leader of coupled
+        joints moves its followers by its polynomial, which need not repeat every turn)."""
+        drives = np.bincount([c for c in self.columns if c >= 0], minlength=self.dof)
+        return self.revolute & (drives[: self.dof] == 1)
+
+    @property
     def frame_count(self) -> int:
         return len(self.tree_joints) + len(self.ee_names)
 
