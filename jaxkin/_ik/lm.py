@@ -4,10 +4,10 @@ the joint limits, the damping schedule and the end of an attempt.
 The schedule (`damping`, `stalled`, the constants) serves both solvers. The step is
 written on entries: a Jacobian is a list of m rows of n arrays (``jac[i][k]``), a
 residual a list of m arrays, q a list of n arrays, all of one shape (or scalars). The
-fused GPU kernel (`jaxkin._ik.fused`) calls it on the per-thread vectors of its block;
-the XLA work queue (`jaxkin._ik.queue`) takes the same step in array form, which XLA's
-CPU backend runs 2x faster than these entries on (B,) columns.
-`tests/test_ik_fused.py` checks that both give the same answers and iteration counts.
+fused GPU kernel (`jaxkin._ik.fused`) calls it on the per-thread vectors of its block,
+the XLA work queue (`jaxkin._ik.queue`) on (lanes,) vectors, with `keep` storing the
+factorization's columns. `tests/test_ik_fused.py` checks that both give the same
+answers and iteration counts.
 """
 
 from __future__ import annotations
@@ -60,36 +60,49 @@ def held_bounds(lo, hi, wrap):
     return jnp.where(wrap, -jnp.inf, lo), jnp.where(wrap, jnp.inf, hi)
 
 
-def step(jac, e, lam, eps):
+def step(jac, e, lam, eps, keep=None):
     """The damped Gauss-Newton step in task space, dq = J^T (J J^T + lam s I)^-1 e, with
     s = trace(J J^T) / m + eps (equal to (J^T J + lam s I)^-1 J^T e; m <= 6, so the
-    solve is tiny and unrolled). Returns the n entries of dq."""
+    solve is tiny and unrolled). Returns the n entries of dq. `keep`: as in
+    `spd_solve_entries`, also given the damped J J^T."""
     m, n = len(e), len(jac[0])
-    a = [[sum(jac[i][k] * jac[j][k] for k in range(n)) for j in range(i + 1)] for i in range(m)]
-    damp = lam * (sum(a[i][i] for i in range(m)) / m + eps)
+    a = [[_sum(jac[i][k] * jac[j][k] for k in range(n)) for j in range(i + 1)] for i in range(m)]
+    damp = lam * (_sum(a[i][i] for i in range(m)) / m + eps)
     for i in range(m):
         a[i][i] = a[i][i] + damp
-    y = spd_solve_entries(a, e)
-    return [sum(jac[i][k] * y[i] for i in range(m)) for k in range(n)]
+    if keep is not None:
+        flat = iter(keep([x for row in a for x in row]))
+        a = [[next(flat) for _ in range(i + 1)] for i in range(m)]
+    y = spd_solve_entries(a, e, keep)
+    return [_sum(jac[i][k] * y[i] for i in range(m)) for k in range(n)]
 
 
-def propose(jac, e, lam, eps, q=None, lo=None, hi=None, held_by="step"):
+def propose(jac, e, lam, eps, q=None, lo=None, hi=None, held_by="step", keep=None):
     """The step to try: `step`, or with limits (`q`, `lo`, `hi` given: n entries each)
     the active-set step: joints at a limit that the step pushes outwards are held there
     and the others solve for the rest (plain clipping stalls there). `held_by`:
     what the outward test looks at, the step ("step") or the descent direction J^T e
-    ("gradient", one solve less; `jaxkin._ik.config.Settings`)."""
+    ("gradient", one solve less; `jaxkin._ik.config.Settings`). `keep`: as in `step`."""
     n = len(jac[0])
     if q is None:
-        return step(jac, e, lam, eps)
+        return step(jac, e, lam, eps, keep)
     if held_by == "gradient":
-        dq = [sum(jac[i][k] * e[i] for i in range(len(e))) for k in range(n)]
+        dq = [_sum(jac[i][k] * e[i] for i in range(len(e))) for k in range(n)]
     else:
-        dq = step(jac, e, lam, eps)
+        dq = step(jac, e, lam, eps, keep)
     held = [((q[k] <= lo[k]) & (dq[k] < 0)) | ((q[k] >= hi[k]) & (dq[k] > 0)) for k in range(n)]
     free_jac = [[jnp.where(held[k], 0.0, row[k]) for k in range(n)] for row in jac]
-    free = step(free_jac, e, lam, eps)
+    free = step(free_jac, e, lam, eps, keep)
     return [jnp.where(held[k], 0.0, free[k]) for k in range(n)]
+
+
+def _sum(terms):
+    """The terms added in order, the first not added to 0 (as `dot_short`)."""
+    terms = iter(terms)
+    total = next(terms)
+    for t in terms:
+        total = total + t
+    return total
 
 
 def damping(lam, better, fresh):

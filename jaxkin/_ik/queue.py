@@ -7,10 +7,12 @@ left to start, to half of the untried seeds of a busy slot: restarts cost only t
 that need them, the hardest targets run their seeds side by side at the end, and a batch
 costs about its total work. LM gives up an attempt whose cost stops falling fast
 (`jaxkin._ik.lm.slow`) and polishes the best iterate of a target that no seed solves.
-The damping schedule and the end of an attempt come from `jaxkin._ik.lm`, whose step
-this module takes in array form ((B, m, n) broadcast products: the per-entry form of
-`lm.step` on (B,) columns ran the Panda's IK 2x slower on a CPU, 231-414 ms against
-115-125 ms for 1000 targets); gradient descent (the course's method) is here.
+The damped step, its active set, the damping schedule and the end of an attempt come
+from `jaxkin._ik.lm`, whose step this module takes on entries, (lanes,) vectors with the
+slots last, some of them stored (`jaxkin._math.linalg.stored`): XLA's CPU backend runs
+that ~4x faster than broadcast products on (B, m, n) arrays, and than entries left to
+its fusion, which recomputes them (1000 Panda targets, restarts=32, 2-core Xeon: 38.6
+against 52.4 ms a call). Gradient descent (the course's method) is here.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._math.linalg import dot_short, spd_solve
+from .._math.linalg import dot_short, stored
 from .._math.trig import bounded_angles
 from . import lm
 from .residual import Goal, residual
@@ -35,6 +37,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
     dt = seeds.dtype
     lo, hi = chain.limits[:, 0].astype(dt), chain.limits[:, 1].astype(dt)
     q0 = seeds[:, 0]
+    n = q0.shape[-1]
     if active is not None:
         # a locked joint (inactive, or lower == upper) gets a zero Jacobian column, so
         # every step leaves it; an inactive one is not projected either
@@ -70,31 +73,22 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
         flat = jac.reshape(jac.shape[0], -1)
         return 0.5 / (dot_short(flat, flat) + eps)
 
-    def lm_step(jac, e, lam):
-        # `lm.step` in array form: dq = J^T (J J^T + lam s I)^-1 e (see `jaxkin._ik.lm`).
-        # Every sum is a chain of additions in order (as `dot_short`), which rounds alike at
-        # every batch size, so a target's answer does not depend on its chunk.
-        cols = jnp.moveaxis(jac, -1, 0)  # (n, B, m): one (B, m) column per joint
-        jjt = cols[0][:, :, None] * cols[0][:, None, :]
-        for col in cols[1:]:
-            jjt = jjt + col[:, :, None] * col[:, None, :]  # J J^T (B, m, m)
-        m = jjt.shape[-1]
-        diag = jnp.diagonal(jjt, axis1=-2, axis2=-1)
-        scale = dot_short(diag, jnp.ones_like(diag)) / m + eps
-        a = jjt + (lam * scale)[:, None, None] * jnp.eye(m, dtype=dt)
-        return _jt_e(jac, spd_solve(a, e))
-
     def propose(s):
         e, jac, q = s["e"], s["jac"], s["q"]
         if opts.method == "lm":
-            dq = lm_step(jac, e, s["lam"])
-            if opts.limits:  # `lm.propose`'s active set, in array form
-                if held_by == "gradient":
-                    dq = _jt_e(jac, e)
-                held = ((q <= held_lo) & (dq < 0)) | ((q >= held_hi) & (dq > 0))
-                free = lm_step(jnp.where(held[:, None, :], 0.0, jac), e, s["lam"])
-                dq = jnp.where(held, 0.0, free)
-            return dq
+            # `lm.propose` on entries, each a (lanes,) vector: the batch-last layout lets
+            # every operation run over contiguous slots, and `stored` entries keep XLA
+            # from recomputing the factorization in every consumer (the array form on
+            # (B, m, n) ran this step ~4x slower on a 2-core Xeon)
+            cols = jnp.transpose(jac, (1, 2, 0))  # (m, n, lanes)
+            jac_e = [[cols[i, k] for k in range(n)] for i in range(m)]
+            e_e = list(e.T)
+            if opts.limits:
+                bounds = [list(q.T), list(held_lo), list(held_hi)]
+            else:
+                bounds = [None, None, None]
+            dq = lm.propose(jac_e, e_e, s["lam"], eps, *bounds, held_by, keep=stored)
+            return jnp.stack(dq, 1)
         # gradient descent on h = |e|^2: grad h = -2 J^T e; q <- q - alpha grad h
         grad = -2.0 * _jt_e(jac, e)
         return -(step if opts.fixed_step else s["lam"])[..., None] * grad

@@ -38,41 +38,61 @@ def spd_solve(a, b):
     return jnp.stack(spd_solve_entries(rows, [b[..., i] for i in range(m)]), -1)
 
 
-def spd_solve_entries(a, b):
+def spd_solve_entries(a, b, keep=None):
     """`spd_solve` on entries: ``a[i][j]`` (j <= i, the lower triangle) and ``b[i]`` are
     arrays of one shape (or scalars); returns the list of the m entries of x.
 
-    A Cholesky factorization a = L L^T written out entry by entry. It keeps the reciprocal
-    square roots of the pivots, so that it has m `rsqrt`s and no division: on a GPU every
-    such operation whose result several entries use ends a fused kernel, and a chain of
-    them would be a chain of kernels. The fused IK kernel (`jaxkin._ik.fused`) calls this
-    directly on its per-item vectors.
+    A Cholesky factorization a = L L^T written out entry by entry, column by column. It
+    keeps the reciprocal square roots of the pivots, so that it has m `rsqrt`s and no
+    division: on a GPU every such operation whose result several entries use ends a fused
+    kernel, and a chain of them would be a chain of kernels. The fused IK kernel
+    (`jaxkin._ik.fused`) calls this directly on its per-item vectors.
+
+    `keep`: None, or a function that takes a list of entries and returns them stored
+    (`stored`); it is given each column of L, then y, then x. XLA's CPU backend fuses
+    entry-wise code into few loops that each recompute the entries they read (the whole
+    factorization inside every entry of x); stored columns bound that work.
     """
+    keep = keep or (lambda xs: xs)
     m = len(b)
     low = [[None] * m for _ in range(m)]
     inv = [None] * m  # 1 / L_jj
-    for i in range(m):
-        for j in range(i + 1):
+    for j in range(m):
+        acc = a[j][j]
+        for k in range(j):
+            acc = acc - low[j][k] * low[j][k]
+        pivot = lax.rsqrt(jnp.maximum(acc, jnp.finfo(jnp.result_type(acc)).tiny))
+        column = []
+        for i in range(j + 1, m):
             acc = a[i][j]
             for k in range(j):
                 acc = acc - low[i][k] * low[j][k]
-            if i == j:
-                inv[i] = lax.rsqrt(jnp.maximum(acc, jnp.finfo(jnp.result_type(acc)).tiny))
-            else:
-                low[i][j] = acc * inv[j]
+            column.append(acc * pivot)
+        inv[j], *column = keep([pivot, *column])
+        for i, entry in zip(range(j + 1, m), column, strict=True):
+            low[i][j] = entry
     y = [None] * m
     for i in range(m):
         acc = b[i]
         for k in range(i):
             acc = acc - low[i][k] * y[k]
         y[i] = acc * inv[i]
+    y = keep(y)
     x = [None] * m
     for i in reversed(range(m)):
         acc = y[i]
         for k in range(i + 1, m):
             acc = acc - low[k][i] * x[k]
         x[i] = acc * inv[i]
-    return x
+    return keep(x)
+
+
+def stored(entries):
+    """`entries` (arrays of one shape) stacked behind an optimization barrier and split
+    again: XLA computes them once, in one loop, and the code after them reads them from
+    memory instead of fusing (and recomputing) what made them. A stack, not a tuple: a
+    barrier on a tuple of arrays left the Panda's 6x6 solve 14x slower on a CPU."""
+    return list(lax.optimization_barrier(jnp.stack(entries)))
 
 
 def damped_pinv(a, b, rel=0.0, floor=0.0):
