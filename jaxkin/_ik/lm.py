@@ -82,7 +82,9 @@ def propose(jac, e, lam, eps, q=None, lo=None, hi=None, held_by="step", keep=Non
     the active-set step: joints at a limit that the step pushes outwards are held there
     and the others solve for the rest (plain clipping stalls there). `held_by`:
     what the outward test looks at, the step ("step") or the descent direction J^T e
-    ("gradient", one solve less; `jaxkin._ik.config.Settings`). `keep`: as in `step`."""
+    ("gradient", one solve less; `jaxkin._ik.config.Settings`). `keep`: as in `step`.
+    `jac`, `e` and `q` may also be (m, n, ...), (m, ...) and (n, ...) arrays, whose
+    slices are their entries (the XLA queue's slots-last layout)."""
     n = len(jac[0])
     if q is None:
         return step(jac, e, lam, eps, keep)
@@ -91,7 +93,10 @@ def propose(jac, e, lam, eps, q=None, lo=None, hi=None, held_by="step", keep=Non
     else:
         dq = step(jac, e, lam, eps, keep)
     held = [((q[k] <= lo[k]) & (dq[k] < 0)) | ((q[k] >= hi[k]) & (dq[k] > 0)) for k in range(n)]
-    free_jac = [[jnp.where(held[k], 0.0, row[k]) for k in range(n)] for row in jac]
+    if hasattr(jac, "ndim"):  # an (m, n, ...) array: one select, not m n of them
+        free_jac = jnp.where(jnp.stack(held)[None], 0.0, jac)
+    else:
+        free_jac = [[jnp.where(held[k], 0.0, row[k]) for k in range(n)] for row in jac]
     free = step(free_jac, e, lam, eps, keep)
     return [jnp.where(held[k], 0.0, free[k]) for k in range(n)]
 

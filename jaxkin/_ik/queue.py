@@ -37,7 +37,6 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
     dt = seeds.dtype
     lo, hi = chain.limits[:, 0].astype(dt), chain.limits[:, 1].astype(dt)
     q0 = seeds[:, 0]
-    n = q0.shape[-1]
     if active is not None:
         # a locked joint (inactive, or lower == upper) gets a zero Jacobian column, so
         # every step leaves it; an inactive one is not projected either
@@ -80,14 +79,9 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
             # every operation run over contiguous slots, and `stored` entries keep XLA
             # from recomputing the factorization in every consumer (the array form on
             # (B, m, n) ran this step ~4x slower on a 2-core Xeon)
+            bounds = (q.T, held_lo, held_hi) if opts.limits else (None, None, None)
             cols = jnp.transpose(jac, (1, 2, 0))  # (m, n, lanes)
-            jac_e = [[cols[i, k] for k in range(n)] for i in range(m)]
-            e_e = list(e.T)
-            if opts.limits:
-                bounds = [list(q.T), list(held_lo), list(held_hi)]
-            else:
-                bounds = [None, None, None]
-            dq = lm.propose(jac_e, e_e, s["lam"], eps, *bounds, held_by, keep=stored)
+            dq = lm.propose(cols, e.T, s["lam"], eps, *bounds, held_by, keep=stored)
             return jnp.stack(dq, 1)
         # gradient descent on h = |e|^2: grad h = -2 J^T e; q <- q - alpha grad h
         grad = -2.0 * _jt_e(jac, e)
