@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from .._math.linalg import spd_solve_entries
 
@@ -64,15 +65,23 @@ def step(jac, e, lam, eps, keep=None):
     """The damped Gauss-Newton step in task space, dq = J^T (J J^T + lam s I)^-1 e, with
     s = trace(J J^T) / m + eps (equal to (J^T J + lam s I)^-1 J^T e; m <= 6, so the
     solve is tiny and unrolled). Returns the n entries of dq. `keep`: as in
-    `spd_solve_entries`, also given the damped J J^T."""
+    `spd_solve_entries`. `jac` and `e` may be (m, n, ...) and (m, ...) arrays (their
+    slices are the entries): then the damped J J^T is stored as one array."""
     m, n = len(e), len(jac[0])
-    a = [[_sum(jac[i][k] * jac[j][k] for k in range(n)) for j in range(i + 1)] for i in range(m)]
-    damp = lam * (_sum(a[i][i] for i in range(m)) / m + eps)
-    for i in range(m):
-        a[i][i] = a[i][i] + damp
-    if keep is not None:
-        flat = iter(keep([x for row in a for x in row]))
-        a = [[next(flat) for _ in range(i + 1)] for i in range(m)]
+    if hasattr(jac, "ndim"):
+        # slots-last arrays: J J^T as one (m, m, ...) array, stored (one loop, where its
+        # m (m + 1) / 2 entries were as many loops)
+        full = _sum(jac[:, None, k] * jac[None, :, k] for k in range(n))
+        damp = lam * (_sum(full[i, i] for i in range(m)) / m + eps)
+        eye = np.eye(m, dtype=full.dtype).reshape((m, m) + (1,) * (full.ndim - 2))
+        full = lax.optimization_barrier(full + damp * eye)
+        a = [[full[i, j] for j in range(i + 1)] for i in range(m)]
+    else:
+        a = [[_sum(jac[i][k] * jac[j][k] for k in range(n)) for j in range(i + 1)]
+             for i in range(m)]  # fmt: skip
+        damp = lam * (_sum(a[i][i] for i in range(m)) / m + eps)
+        for i in range(m):
+            a[i][i] = a[i][i] + damp
     y = spd_solve_entries(a, e, keep)
     return [_sum(jac[i][k] * y[i] for i in range(m)) for k in range(n)]
 
