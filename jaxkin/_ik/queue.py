@@ -8,11 +8,11 @@ that need them, the hardest targets run their seeds side by side at the end, and
 costs about its total work. LM gives up an attempt whose cost stops falling fast
 (`jaxkin._ik.lm.slow`) and polishes the best iterate of a target that no seed solves.
 The damped step, its active set, the damping schedule and the end of an attempt come
-from `jaxkin._ik.lm`, whose step this module takes on entries, (lanes,) vectors with the
-slots last, some of them stored (`jaxkin._math.linalg.stored`): XLA's CPU backend runs
-that ~4x faster than broadcast products on (B, m, n) arrays, and than entries left to
-its fusion, which recomputes them (1000 Panda targets, restarts=32, 2-core Xeon: 38.6
-against 52.4 ms a call). Gradient descent (the course's method) is here.
+from `jaxkin._ik.lm`, whose step this module takes with the slots last ((m, n, lanes)
+Jacobians) and its intermediate results stored (`jaxkin._math.linalg.stored`): XLA's CPU
+backend runs that ~4x faster than broadcast products on (B, m, n) arrays, and than
+entries left to its fusion, which recomputes them (1000 Panda targets, restarts=32,
+2-core Xeon: 34-38 against 52 ms a call). Gradient descent (the course's method) is here.
 """
 
 from __future__ import annotations
@@ -75,10 +75,9 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
     def propose(s):
         e, jac, q = s["e"], s["jac"], s["q"]
         if opts.method == "lm":
-            # `lm.propose` on entries, each a (lanes,) vector: the batch-last layout lets
-            # every operation run over contiguous slots, and `stored` entries keep XLA
-            # from recomputing the factorization in every consumer (the array form on
-            # (B, m, n) ran this step ~4x slower on a 2-core Xeon)
+            # `lm.propose` with the slots last: every operation runs over contiguous
+            # slots, and `stored` entries keep XLA from recomputing the factorization in
+            # every consumer (broadcast products on (B, m, n) ran this step ~4x slower)
             bounds = (q.T, held_lo, held_hi) if opts.limits else (None, None, None)
             cols = jnp.transpose(jac, (1, 2, 0))  # (m, n, lanes)
             dq = lm.propose(cols, e.T, s["lam"], eps, *bounds, held_by, keep=stored)
