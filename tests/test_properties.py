@@ -74,6 +74,28 @@ def _vec(k, lo, hi, min_norm=0.0):
     return vec.filter(lambda x: np.linalg.norm(x) >= min_norm) if min_norm else vec
 
 
+#: C MuJoCo takes a body or site whose offset from its parent is under ~1e-6 (or whose
+#: rotation is that close to the identity) to sit in its parent's frame (``sameframe``)
+#: and drops the offset, where jaxkin keeps it: 1e-7 m came back as 0 against 1.19e-7
+SAME_FRAME = 1e-5
+
+
+def _offset(lo, hi):
+    """A position offset: exactly zero, or far enough from zero for MuJoCo to keep it."""
+    return _vec(3, lo, hi).filter(lambda x: not 0 < np.linalg.norm(x) < SAME_FRAME)
+
+
+def _quat():
+    """A rotation: the identity exactly, or far enough from it for MuJoCo to keep it."""
+
+    def kept(x):
+        u = np.asarray(x) / np.linalg.norm(x)
+        d = min(np.linalg.norm(u - [1, 0, 0, 0]), np.linalg.norm(u + [1, 0, 0, 0]))
+        return not 0 < d < SAME_FRAME
+
+    return _vec(4, -1, 1, min_norm=0.3).filter(kept)
+
+
 def _fmt(x):
     return " ".join(f"{float(v):.17g}" for v in x)
 
@@ -83,7 +105,7 @@ def spatial_models(draw):
     """(MJCF text, joint letters): a serial chain with random geometry, ee site "tip"."""
     body = []
     for k, kind in enumerate(SPATIAL_JOINTS):
-        pos, quat = draw(_vec(3, -0.4, 0.4)), draw(_vec(4, -1, 1, min_norm=0.3))
+        pos, quat = draw(_offset(-0.4, 0.4)), draw(_quat())
         axis, anchor = draw(_vec(3, -1, 1, min_norm=0.3)), draw(_vec(3, -0.1, 0.1))
         ref = draw(_finite(-1, 1)) if kind == "R" else draw(_finite(-0.1, 0.1))
         lim = HINGE_RANGE if kind == "R" else SLIDE_RANGE
@@ -93,7 +115,7 @@ def spatial_models(draw):
             f'axis="{_fmt(axis)}" pos="{_fmt(anchor)}" ref="{ref:.17g}" range="-{lim} {lim}"/>'
             '<inertial pos="0 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>'
         )
-    site = draw(_vec(3, -0.3, 0.3))
+    site = draw(_offset(-0.3, 0.3))
     xml = (
         '<mujoco><compiler angle="radian" autolimits="true"/><worldbody>'
         + "".join(body)
