@@ -24,7 +24,8 @@ def pytest_collection_finish(session):
 
     XLA compiles on one thread, so while this process compiles the in-process tests one
     of the two cores would idle; the examples, the demo and the two-device run use it
-    instead, and their fixtures only collect the results. `start_early` returns the same
+    instead (at a lower priority, so that they never hold this process back), and their
+    fixtures only collect the results. `start_early` returns the same
     handle when called again (by its fixture), so a module run alone starts it there.
     """
     if session.config.option.collectonly:

@@ -35,7 +35,7 @@ _STARTED: dict = {}
 def start_early():
     """({name: Popen}, demo folder, cache folder): this module's subprocesses, started
     together once (by conftest.py when collection ends, so that they run beside the
-    in-process tests), so that they share the cores."""
+    in-process tests, below their priority: they take the cycles those leave idle)."""
     if not _STARTED:
         out = Path(tempfile.mkdtemp(prefix="jaxkin-demo-"))
         cache = Path(tempfile.mkdtemp(prefix="jaxkin-cache-"))
@@ -56,6 +56,8 @@ def start_early():
             )
             for name, args in commands.items()
         }
+        for proc in started.values():  # below the in-process tests: they take the idle cycles
+            os.setpriority(os.PRIO_PROCESS, proc.pid, 10)
         _STARTED["run"] = (started, out, cache)
     return _STARTED["run"]
 

@@ -32,8 +32,9 @@ def _readme_snippets() -> str:
     return "\n".join(re.findall(r"```python\n(.*?)```", text, re.S))
 
 
-def _run_all(tmp: Path, done: dict, width: int) -> None:
-    """Runs every script, `width` at a time, filling `done` {name: CompletedProcess}."""
+def _run_all(tmp: Path, done: dict, width: int, nice: int = 0) -> None:
+    """Runs every script, `width` at a time, filling `done` {name: CompletedProcess};
+    `nice`: their scheduling priority (10: below this process)."""
     readme = tmp / "readme_snippets.py"
     readme.write_text(_readme_snippets(), encoding="utf-8")
     # examples must not depend on the working directory; the README's snippets are
@@ -53,6 +54,8 @@ def _run_all(tmp: Path, done: dict, width: int) -> None:
                 stderr=subprocess.PIPE,
                 text=True,
             )
+            if nice:
+                os.setpriority(os.PRIO_PROCESS, proc.pid, nice)
             running.append((name, proc, time.monotonic()))
         name, proc, start = running.pop(0)
         try:
@@ -68,14 +71,15 @@ def _run_all(tmp: Path, done: dict, width: int) -> None:
 _STARTED: dict = {}
 
 
-def start_early(width=1):
+def start_early(width=1, nice=10):
     """(thread, results, folder): the scripts running in a background thread, `width` at a
-    time, started once: by conftest.py when collection ends, one at a time so that they
-    use the core the in-process tests leave idle, or by the fixture (one per core)."""
+    time, started once: by conftest.py when collection ends, one at a time and below this
+    process's priority so that they take only the cycles the in-process tests leave idle
+    (XLA compiles on one thread), or by the fixture (one per core, at full priority)."""
     if not _STARTED:
         tmp = Path(tempfile.mkdtemp(prefix="jaxkin-examples-"))
         done: dict = {}
-        thread = threading.Thread(target=_run_all, args=(tmp, done, width), daemon=True)
+        thread = threading.Thread(target=_run_all, args=(tmp, done, width, nice), daemon=True)
         thread.start()
         _STARTED["run"] = (thread, done, tmp)
     return _STARTED["run"]
@@ -84,7 +88,7 @@ def start_early(width=1):
 @pytest.fixture(scope="module")
 def results():
     """{name: CompletedProcess-like (returncode, stdout, stderr)} for every script."""
-    thread, done, tmp = start_early(width=max(1, os.cpu_count() or 1))
+    thread, done, tmp = start_early(width=max(1, os.cpu_count() or 1), nice=0)
     thread.join()
     assert len(done) == len(EXAMPLES) + 1, f"the runner stopped early: only {sorted(done)}"
     yield done

@@ -110,6 +110,8 @@ def start_early():
             stderr=subprocess.PIPE,
             text=True,
         )
+        # below the in-process tests: it takes the cycles they leave idle
+        os.setpriority(os.PRIO_PROCESS, _STARTED["proc"].pid, 10)
     return _STARTED["proc"]
 
 
