@@ -10,6 +10,10 @@ from oracles import np_planar_fk
 from jaxkin._cli import main as _cli
 
 WAYPOINTS = np.array([[0.5, 0.5], [-0.3, 1.0]])  # rad, 2 joints
+# the links of test_sim_replay's and test_pipeline_jit's 2R arm: MJX keeps a bound of each
+# link's geometry as static model data, so these lengths (and the 101 ticks of 0.5 s
+# segments) give the replay kernel that they compile, once in the suite
+LINKS = [1.0, 0.8]
 
 
 @pytest.fixture
@@ -19,16 +23,16 @@ def no_cache(monkeypatch):
 
 
 def _tip(q):
-    q = np.asarray(q)
-    return np_planar_fk(np.ones(q.shape[-1]), q)[..., :2]
+    return np_planar_fk(np.array(LINKS), np.asarray(q))[..., :2]
 
 
 def test_replay_round_trip(no_cache, tmp_path, capsys):
     path = tmp_path / "way.csv"
     np.savetxt(path, WAYPOINTS, delimiter=",")
     out = tmp_path / "out"
+    links = ",".join(map(str, LINKS))
     argv = ["replay", "--waypoints", str(path), "--out", str(out), "--segment", "0.5"]
-    assert _cli.main(argv) == 0
+    assert _cli.main([*argv, "--links", links]) == 0
     for name in ("replay.png", "replay.gif"):
         assert (out / name).stat().st_size > 1000
     log = np.load(out / "replay.npz")
@@ -131,6 +135,7 @@ def test_replay_full_disk_names_the_file(no_cache, tmp_path, capsys, monkeypatch
     monkeypatch.setattr(np, "savez", full)
     out = tmp_path / "out"
     argv = ["replay", "--waypoints", str(path), "--out", str(out), "--segment", "0.5"]
-    assert _cli.main(argv) == 2  # the same shapes as the round trip: no new compile
+    argv += ["--links", ",".join(map(str, LINKS))]
+    assert _cli.main(argv) == 2  # the same arm and shapes as the round trip: no new compile
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == f"jaxkin replay: error: No space left on device: {out / 'replay.npz'}"
