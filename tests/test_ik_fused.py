@@ -239,31 +239,53 @@ def test_lanes_give_the_queues_answers(solved):
 
 
 def test_drawn_seeds_are_the_xla_seeds(arm5):
-    """The kernel draws a target's seeds itself, as `jaxkin._ik.seeds.draw` does."""
-    words = target_words(jax.random.key(3), jnp.arange(6))
-    lo, hi = seed_box(arm5)
-    ref = np.asarray(draw(words, 4, lo, hi))  # (6, 4, n): seeds 1..4
-    c = _consts(arm5)
-    got = [_ik_fused.draw_seed(c, arm5.dof, words, jnp.int32(k)) for k in range(1, 5)]
-    np.testing.assert_array_equal(np.stack([np.stack(g, -1) for g in got], 1), ref)
+    """The kernel draws a target's seeds itself, as `jaxkin._ik.seeds.draw` does (both
+    under one jit, as they run: eagerly, each of their many small ops compiled alone)."""
+
+    @jax.jit
+    def both(chain):
+        words = target_words(jax.random.key(3), jnp.arange(6))
+        lo, hi = seed_box(chain)
+        ref = draw(words, 4, lo, hi)  # (6, 4, n): seeds 1..4
+        c = _consts(chain)
+        got = [_ik_fused.draw_seed(c, chain.dof, words, jnp.int32(k)) for k in range(1, 5)]
+        return jnp.stack([jnp.stack(g, -1) for g in got], 1), ref
+
+    got, ref = both(arm5)
+    assert ref.shape == (6, 4, arm5.dof)
+    np.testing.assert_array_equal(got, ref)
 
 
-@pytest.fixture
-def forced():
-    with settings(kernel="fused"):
-        yield
+#: `jk.ik`'s options for the solves through the kernel in float64 (one compile each of the
+#: plain and the vmapped program: an interpreted kernel compiles for about 10 s)
+THROUGH = dict(restarts=3, max_iters=30)
 
 
-def test_ik_through_the_kernel(arm5, forced):
-    """`jk.ik` through Pallas (interpreted here): seeds as items, the best one picked."""
+def _near_zero_targets(arm5):
+    """(6, 3) positions of configurations near q = 0, each solved from the default q0."""
+    q_star = np.random.default_rng(6).uniform(-1, 1, (6, 5)) * [1, 1, 0.05, 1, 1]
+    return np.asarray(jk.end_effector(arm5, q_star))[:, :3, 3]
+
+
+@pytest.fixture(scope="module")
+def through_kernel(arm5):
+    """`jk.ik` through Pallas (interpreted here) on 130 position targets (two blocks of
+    128 items, the second padded): a NaN one, one out of reach, the 6 of
+    `_near_zero_targets`, then random ones in the limits. (targets, IKResult)"""
     rng = np.random.default_rng(5)
     lo, hi = _box(arm5)
-    # 130 targets: two blocks of 128 items, the second padded
     poses = np.array(jk.end_effector(arm5, rng.uniform(lo, hi, (130, arm5.dof))))
     poses[0, 2, 3] = np.nan
     poses[1, 0, 3] += 5.0
     target = poses[:, :3, 3]
-    res = jk.ik(arm5, target, restarts=3, max_iters=30)
+    target[2:8] = _near_zero_targets(arm5)
+    with settings(kernel="fused"):
+        return target, jk.ik(arm5, target, **THROUGH)
+
+
+def test_ik_through_the_kernel(arm5, through_kernel):
+    """`jk.ik` through Pallas (interpreted here): seeds as items, the best one picked."""
+    target, res = through_kernel
     q = np.asarray(res.q)
     assert res.q.shape == (130, arm5.dof)
     assert np.all(np.isfinite(q)) and np.all(within(arm5, q))
@@ -332,17 +354,16 @@ def test_used_only_where_it_applies(arm5, monkeypatch):
         jk.ik(arm5, np.zeros(3))
 
 
-def test_vmap_and_grad_through_the_kernel(arm5, monkeypatch):
+def test_vmap_and_grad_through_the_kernel(arm5, through_kernel):
     """Under jax.vmap the kernel gives the batch's answers; jax.grad differentiates the
     solution implicitly, as the XLA solver's (the kernel itself is never differentiated).
 
     The mapped answers and their gradient come from one program (`jax.value_and_grad` of
     the vmapped solve): one compile of the interpreted kernel for both."""
-    q_star = np.random.default_rng(6).uniform(-1, 1, (6, 5)) * [1, 1, 0.05, 1, 1]
-    t = np.asarray(jk.end_effector(arm5, q_star))[:, :3, 3]
+    t = _near_zero_targets(arm5)
 
     def solve(x):
-        return jk.ik(arm5, x, restarts=2, max_iters=30)
+        return jk.ik(arm5, x, **THROUGH)
 
     def mapped_and_grad():
         """(vmapped answers (6, n), d sum(q_i) / d t_i (6, 3)), each target on its own."""
@@ -354,11 +375,15 @@ def test_vmap_and_grad_through_the_kernel(arm5, monkeypatch):
         (_, q), g = jax.value_and_grad(loss, has_aux=True)(t)
         return np.asarray(q), np.asarray(g)
 
+    # the batch's answers: t solved among test_ik_through_the_kernel's targets (at 2..7), by
+    # the program compiled for those; each converges from its first seed, the default q0
+    # (under vmap each target is solved as the first of a batch, with other random seeds)
+    _, batch = through_kernel
+    batch = jax.tree.map(lambda x: np.asarray(x)[2:8], batch)
     with settings(kernel="fused"):
-        batch = solve(t)
         mapped, fused = mapped_and_grad()
-        assert np.all(np.asarray(batch.success))
-        np.testing.assert_array_equal(mapped, np.asarray(batch.q))
+        assert np.all(batch.success)
+        np.testing.assert_array_equal(mapped, batch.q)
     with settings(kernel="xla"):
         xla = mapped_and_grad()[1]
     # row 0: the gradient at t[0] alone (under vmap each target is solved on its own); other
