@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -176,17 +177,19 @@ def solved(arm5_wrap):
     poses[-1, 0, 3] += 5.0  # out of reach
     words = target_words(jax.random.key(0), jnp.arange(48))
 
-    @jax.jit
-    def both(t, q0):
-        def run(n_seeds, lanes):
-            return _ik_fused.solve_targets(
-                _consts(arm5), arm5.joints, "pose", True, _target_entries(t, "pose"),
-                _columns(q0), words, n_seeds, lanes,
-            )  # fmt: skip
+    # two programs, the constants computed before (the programs see them as literals, as
+    # the kernel's are loaded once): XLA compiles these two apart faster than both in one
+    # program or than constants computed in the program
+    consts = _consts(arm5)
 
-        return run(1, 1), run(8, 4)
+    @partial(jax.jit, static_argnums=(2, 3))
+    def run(t, q0, n_seeds, lanes):
+        return _ik_fused.solve_targets(
+            consts, arm5.joints, "pose", True, _target_entries(t, "pose"), _columns(q0),
+            words, n_seeds, lanes,
+        )  # fmt: skip
 
-    (q, its), (q8, _) = both(poses, q0)
+    (q, its), (q8, _) = run(poses, q0, 1, 1), run(poses, q0, 8, 4)
     one = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50)
     eight = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50, restarts=7)
     return poses, (np.stack(q, -1), np.asarray(its), one), (np.stack(q8, -1), eight)
