@@ -52,8 +52,12 @@ def _box(chain):
     )
 
 
+#: the kernel's constants vector as one program (eagerly, each of its ops compiles alone)
+_constants = jax.jit(_ik_fused.constants, static_argnums=1)
+
+
 def _consts(chain, max_iters=50):
-    c = _ik_fused.constants(chain, jnp.float64, jnp.float64(TOL), jnp.float64(TOL), max_iters)
+    c = _constants(chain, jnp.float64, jnp.float64(TOL), jnp.float64(TOL), max_iters)
     return lambda i: c[i]
 
 
@@ -71,10 +75,11 @@ def _target_entries(poses, kind):
 def test_pose_and_jacobian(request, name):
     chain = request.getfixturevalue(name)
     q = np.random.default_rng(1).uniform(*_box(chain), (40, chain.dof))
+    consts = _consts(chain)  # computed before: literals in the program, as in `solved`
 
     @jax.jit
     def both(q):
-        (rot, pos), jac = _ik_fused.pose_jacobian(_consts(chain), chain.joints, _columns(q))
+        (rot, pos), jac = _ik_fused.pose_jacobian(consts, chain.joints, _columns(q))
         return (
             jnp.stack([jnp.stack(r, -1) for r in rot], -2),
             jnp.stack(pos, -1),
