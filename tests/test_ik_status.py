@@ -74,7 +74,11 @@ def test_spatial_codes_and_converged_passes_mujoco():
     poses = fk(rng.uniform(np.maximum(lo, -3), np.minimum(hi, 3), (24, chain.dof)))
     poses[0, 0, 3] += 10.0  # far beyond the arm's length
     poses[1, 1, 1] = np.inf
-    res = jk.ik(chain, poses, restarts=4)
+    # from the middle of the limits (zero where unlimited: jk.ik's default start), given as
+    # a (24, n) array with 16 restarts: the program of test_ik_weights' unweighted solve
+    both = np.isfinite(lo) & np.isfinite(hi)
+    mid = np.where(both, 0.5 * (np.where(both, lo, 0.0) + np.where(both, hi, 0.0)), 0.0)
+    res = jk.ik(chain, poses, np.tile(mid, (24, 1)), restarts=16)
     code = np.asarray(res.status)
     assert code[0] == S.BEYOND_REACH and code[1] == S.NONFINITE
     ok = code == S.CONVERGED
