@@ -46,8 +46,10 @@ def replay(
     inner loop), the other controllers compute one torque from the state measured at
     the tick and hold it; torques are clipped at the limits before they are applied.
     One `jax.lax.scan` runs the ticks (the substeps inside); a batch runs under
-    `jax.vmap`. The compiled kernel is cached by the model's structure, the controller,
-    the substeps and the shapes, so a second call with new values does not recompile.
+    `jax.vmap`. The compiled kernel is cached by the model, the controller, the
+    substeps and the shapes: a second call with a new trajectory or torque limits does
+    not recompile, but new geometry does (link lengths, for one: MJX keeps some of a
+    model's geometry, such as the geoms' bounding radii, as static data).
 
     **Arguments:**
 
