@@ -4,10 +4,11 @@ the joint limits, the damping schedule and the end of an attempt.
 The schedule (`damping`, `stalled`, the constants) serves both solvers. The step is
 written on entries: a Jacobian is a list of m rows of n arrays (``jac[i][k]``), a
 residual a list of m arrays, q a list of n arrays, all of one shape (or scalars). The
-fused GPU kernel (`jaxkin._ik.fused`) calls it on the per-thread vectors of its block,
-the XLA work queue (`jaxkin._ik.queue`) on (lanes,) vectors, with `keep` storing the
-factorization's columns. `tests/test_ik_fused.py` checks that both give the same
-answers and iteration counts.
+fused GPU kernel (`jaxkin._ik.fused`) calls it on the per-thread vectors of its block;
+the XLA work queue (`jaxkin._ik.queue`) on slots-last arrays ((m, n, lanes) Jacobians,
+whose slices are the entries), with J J^T and, through `keep`, the factorization's
+columns stored. `tests/test_ik_fused.py` checks that both give the same answers and
+iteration counts.
 """
 
 from __future__ import annotations
