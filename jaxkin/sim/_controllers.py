@@ -20,7 +20,9 @@ clipped at the limits before they are applied.
   ``e = q_cmd - q`` decays as a critically damped unit mass at ``w``.
 - ``"torque"``: held per tick; the torques come from the caller (`replay`'s ``tau``),
   or, when none are given, from inverse dynamics of the commanded motion (the same
-  model terms at the commanded state, ``M qdd_cmd + c - f_passive``): open loop.
+  model terms at the commanded state, ``M qdd_cmd + c - f_passive``, worked out for
+  every tick before the motion, the model's other joints (a gripper's, say) at rest
+  where they start): open loop.
 
 The bandwidth is ``w = 2 pi rate_hz * BANDWIDTH_FRACTION`` rad/s (5 Hz at a 100 Hz
 control rate: ``w T = 0.31``, well inside the stable range of a sampled loop, yet

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -14,6 +15,7 @@ from .._model.chain import check_chain
 from ..traj._log import Replay
 from ..traj._trajectory import Trajectory
 from . import _controllers as ctl
+from . import _step
 from ._model import arm_model, import_mjx
 
 #: seconds, the longest physics step that the default number of substeps allows
@@ -112,7 +114,12 @@ def replay(
     dt = np.dtype(d0.qpos.dtype)
     servo = controller == "position"
     closed = controller == "computed_torque"
-    use_model = closed or (controller == "torque" and tau_in is None)
+    if tau_in is not None:
+        tau_in = tau_in.astype(q_cmd.dtype)
+    elif controller == "torque":  # open loop: the commanded motion's inverse dynamics
+        tau_in = _inverse_dynamics(mx, d0, q_cmd, qd_cmd, qdd_cmd, qadr=qadr, dadr=dadr)
+    else:
+        tau_in = jnp.zeros_like(q_cmd)
     rep = _kernel(
         mx,
         d0,
@@ -121,10 +128,10 @@ def replay(
         q_cmd,
         qd_cmd,
         qdd_cmd,
-        jnp.zeros_like(q_cmd) if tau_in is None else tau_in.astype(q_cmd.dtype),
+        tau_in,
         limit.astype(dt),
         np.asarray(ctl.bandwidth(1.0 / tick_s), dt),
-        np.array((servo, use_model, closed)),
+        np.array((servo, closed)),
         substeps=int(substeps),
         qadr=qadr,
         dadr=dadr,
@@ -187,11 +194,12 @@ def _simulator(chain, gravity: bool, timestep: float):
     return hit
 
 
-# All three controllers share one compiled kernel, chosen by traced flags (unbatched, so
-# `lax.cond` stays a branch under vmap): an MJX step takes many seconds to compile on a
-# CPU, and a session that compares controllers should pay for it once. (One kernel per
-# controller, static flags and no branch per tick, was 1-2 % faster on an H100 and
-# compiled 12 s longer per controller on a CPU; bench/README.md, "On a GPU", run 3.)
+# All three controllers share one compiled kernel, chosen by traced flags: an MJX step
+# takes seconds to compile on a CPU, and a session that compares controllers should pay
+# for it once. (One kernel per controller, static flags and no branch per tick, was 1-2 %
+# faster on an H100 and compiled 12 s longer per controller on a CPU; bench/README.md,
+# "On a GPU", run 3.) The open loop's inverse dynamics is a program of its own
+# (`_inverse_dynamics`), run first: inside the kernel it took 9 s more to compile.
 
 
 def _kernel_fn(
@@ -227,60 +235,85 @@ def _kernel_fn(
 _kernel = jax.jit(_kernel_fn, static_argnames=("substeps", "qadr", "dadr"))
 
 
-def _replay_one(
-    mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps, qadr, dadr
-):
+def _replay_one(mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps,
+                qadr, dadr):  # fmt: skip
     """One trajectory: (q, qd, tau), each (T, n).
 
-    `flags` = (servo, use_model, closed): servo: the PD servo runs at every physics step;
-    otherwise a torque is held for the tick, from the model (use_model: mass matrix and
-    bias at the measured state with PD feedback if closed, else at the commanded state:
-    inverse dynamics) or from `tau_in`.
+    `flags` = (servo, closed): servo: the PD servo runs at every physics step; closed: a
+    torque from the model (mass matrix and bias at the measured state, with PD feedback)
+    is held for the tick; neither: `tau_in`'s row is held for the tick.
+
+    Every physics step is `_step.finish` after `_step.stages`: the closed loop's mass
+    matrix and bias at a tick's first step, and the servo's gains at the very first, are
+    the step's own (one copy of MuJoCo's stages in the loop, not two).
     """
-    mjx = import_mjx()
-    servo, use_model, closed = flags[0], flags[1], flags[2]
+    servo, closed = flags[0], flags[1]
     # static slices where the indices are a contiguous run (the usual case): they fuse
     # with their neighbours, where a gather or scatter is a kernel of its own on a GPU
     qadr, dadr, act = _index(qadr), _index(dadr), _index(range(len(dadr)))
-    block = (dadr, dadr) if isinstance(dadr, slice) else np.ix_(dadr, dadr)
-
-    def at(d, q, qd):
-        return d.replace(qpos=d.qpos.at[qadr].set(q), qvel=d.qvel.at[dadr].set(qd))
-
     # the arm rests at the first sample before the motion starts, as a real one does
-    start = at(d0, q_cmd[0], jnp.zeros_like(qd_cmd[0]))
-    mass0 = mjx.full_m(mx, mjx.fwd_position(mx, start))[block]
-    kp, kd = ctl.pd_gains(jnp.diagonal(mass0), omega)
+    start = _at(d0, q_cmd[0], jnp.zeros_like(qd_cmd[0]), qadr, dadr)
+    zero = jnp.zeros_like(q_cmd[0])
 
-    def tick(d, cmd):
-        qc, qdc, qddc, tin = cmd
-        q, qd = d.qpos[qadr], d.qvel[dadr]
+    def tick(carry, cmd):
+        d, kp, kd = carry
+        qc, qdc, qddc, fed, first_tick = cmd
 
-        def model_torque():
-            here = at(d, jnp.where(closed, q, qc), jnp.where(closed, qd, qdc))
-            dd = mjx.fwd_velocity(mx, mjx.fwd_position(mx, here))
-            mass = mjx.full_m(mx, dd)[block]
-            bias = (dd.qfrc_bias - dd.qfrc_passive)[dadr]
-            gain = jnp.where(closed, omega, 0.0)
-            return ctl.computed_torque(mass, bias, gain, q, qd, qc, qdc, qddc)
-
-        if isinstance(use_model, bool):
-            held = model_torque() if use_model else tin
-        else:
-            held = jax.lax.cond(use_model, model_torque, lambda: tin)
-        held = jnp.clip(held, -limit, limit)
-
-        def substep(_, carry):  # the servo's own loop runs at the physics rate
-            d, total = carry
-            pd = ctl.position(kp, kd, d.qpos[qadr], d.qvel[dadr], qc, qdc)
+        def substep(i, inner):  # the servo's own loop runs at the physics rate
+            d, held, total, kp, kd = inner
+            dd = _step.stages(mx, d)
+            q, qd = dd.qpos[qadr], dd.qvel[dadr]
+            mass, bias = _model_terms(mx, dd, dadr)
+            at_tick = i == 0
+            law = ctl.computed_torque(mass, bias, omega, q, qd, qc, qdc, qddc)
+            held = jnp.where(at_tick & closed, jnp.clip(law, -limit, limit), held)
+            new_kp, new_kd = ctl.pd_gains(jnp.diagonal(mass), omega)  # the start's, kept
+            kp = jnp.where(at_tick & first_tick, new_kp, kp)
+            kd = jnp.where(at_tick & first_tick, new_kd, kd)
+            pd = ctl.position(kp, kd, q, qd, qc, qdc)
             u = jnp.where(servo, jnp.clip(pd, -limit, limit), held)
-            return mjx.step(mx, d.replace(ctrl=d.ctrl.at[act].set(u))), total + u
+            d = _step.finish(mx, dd.replace(ctrl=dd.ctrl.at[act].set(u)))
+            return d, held, total + u, kp, kd
 
-        d, total = jax.lax.fori_loop(0, substeps, substep, (d, jnp.zeros_like(q)))
-        return d, (q, qd, jnp.where(servo, total / substeps, held))
+        q, qd = d.qpos[qadr], d.qvel[dadr]
+        init = (d, jnp.clip(fed, -limit, limit), jnp.zeros_like(q), kp, kd)
+        d, held, total, kp, kd = jax.lax.fori_loop(0, substeps, substep, init)
+        return (d, kp, kd), (q, qd, jnp.where(servo, total / substeps, held))
 
-    _, log = jax.lax.scan(tick, start, (q_cmd, qd_cmd, qdd_cmd, tau_in))
+    first = jnp.arange(q_cmd.shape[0]) == 0
+    _, log = jax.lax.scan(tick, (start, zero, zero), (q_cmd, qd_cmd, qdd_cmd, tau_in, first))
     return log
+
+
+@partial(jax.jit, static_argnames=("qadr", "dadr"))
+def _inverse_dynamics(mx, d0, q_cmd, qd_cmd, qdd_cmd, *, qadr, dadr):
+    """(..., T, n) torques ``M qdd_cmd + c - f_passive`` at the commanded states of
+    (..., T, n) commands, in the model's dtype; the model's other joints (a gripper's, say)
+    at rest where they start. The rows run in turn (`lax.map`): a vmap over them made
+    XLA's compile of MJX's stages three times as long on a CPU."""
+    steps, n = q_cmd.shape[-2:]
+    qadr, dadr = _index(qadr), _index(dadr)
+
+    def one(cmd):
+        qc, qdc, qddc = cmd
+        mass, bias = _model_terms(mx, _step.stages(mx, _at(d0, qc, qdc, qadr, dadr)), dadr)
+        return ctl.computed_torque(mass, bias, 0.0, qc, qdc, qc, qdc, qddc)
+
+    dt = d0.qpos.dtype
+    rows = tuple(jnp.reshape(a, (-1, n)).astype(dt) for a in (q_cmd, qd_cmd, qdd_cmd))
+    return jnp.reshape(jax.lax.map(one, rows), q_cmd.shape)
+
+
+def _at(d, q, qd, qadr, dadr):
+    """`d` with the chain's joints at positions `q` and velocities `qd`."""
+    return d.replace(qpos=d.qpos.at[qadr].set(q), qvel=d.qvel.at[dadr].set(qd))
+
+
+def _model_terms(mx, dd, dadr):
+    """(mass matrix (n, n), bias forces less passive ones (n,)) of the chain's joints,
+    from `_step.stages`' data."""
+    block = (dadr, dadr) if isinstance(dadr, slice) else np.ix_(dadr, dadr)
+    return import_mjx().full_m(mx, dd)[block], (dd.qfrc_bias - dd.qfrc_passive)[dadr]
 
 
 def _index(idx):
