@@ -212,13 +212,21 @@ def _kernel_fn(
     def flat(a):
         return jnp.reshape(a, (-1, steps, n)).astype(dt)
 
-    def one(q_cmd, qd_cmd, qdd_cmd, tau_in):
+    def one(start, q_cmd, qd_cmd, qdd_cmd, tau_in):
         return _replay_one(
-            mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags,
+            mx, start, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags,
             substeps=substeps, qadr=qadr, dadr=dadr,
         )  # fmt: skip
 
-    logs = jax.vmap(one)(flat(q_cmd), flat(qd_cmd), flat(qdd_cmd), flat(tau_in))
+    cmd = flat(q_cmd)
+    # the arm rests at the first sample before the motion starts, as a real one does; each
+    # trajectory's own copy of every field (vmap's outputs), so that the scan's carry is
+    # batched from its first tick: JAX then batches the loop's body once, not twice (2 s
+    # of tracing for arm5)
+    starts = jax.vmap(lambda q: _at(d0, q, jnp.zeros_like(q), _index(qadr), _index(dadr)))(
+        cmd[:, 0]
+    )
+    logs = jax.vmap(one)(starts, cmd, flat(qd_cmd), flat(qdd_cmd), flat(tau_in))
     q, qd, tau = (jnp.reshape(x, lead + (steps, n)).astype(out) for x in logs)
     return Replay(
         t=jnp.broadcast_to(t, lead + (steps,)).astype(out),
@@ -235,9 +243,10 @@ def _kernel_fn(
 _kernel = jax.jit(_kernel_fn, static_argnames=("substeps", "qadr", "dadr"))
 
 
-def _replay_one(mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps,
+def _replay_one(mx, start, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, substeps,
                 qadr, dadr):  # fmt: skip
-    """One trajectory: (q, qd, tau), each (T, n).
+    """One trajectory from the data `start` (at rest at ``q_cmd[0]``): (q, qd, tau), each
+    (T, n).
 
     `flags` = (servo, closed): servo: the PD servo runs at every physics step; closed: a
     torque from the model (mass matrix and bias at the measured state, with PD feedback)
@@ -251,8 +260,6 @@ def _replay_one(mx, d0, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, *, 
     # static slices where the indices are a contiguous run (the usual case): they fuse
     # with their neighbours, where a gather or scatter is a kernel of its own on a GPU
     qadr, dadr, act = _index(qadr), _index(dadr), _index(range(len(dadr)))
-    # the arm rests at the first sample before the motion starts, as a real one does
-    start = _at(d0, q_cmd[0], jnp.zeros_like(qd_cmd[0]), qadr, dadr)
     zero = jnp.zeros_like(q_cmd[0])
 
     def tick(carry, cmd):
