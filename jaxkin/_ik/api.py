@@ -293,37 +293,45 @@ def ik(
     settings = config.resolve(chosen, use_fused, rows)
     opts = Options(method, kind, restarts, bool(limits), fixed_step, settings)
     size = int(np.prod(batch, dtype=np.int64))
-    options = plan.compile_options(settings, min(size, chunk_size or size))
-    run = _program(options if _top_level() else ())
-    return run(
-        opts, chain, target, q0, weights, key, jnp.asarray(tol_pos, dt),
-        jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
-        jnp.asarray(step if fixed_step else 0.0, dt), active, chunk_size=chunk_size,
-        batch=batch, tail=tail,
+    top = _top_level()
+    rows = plan.padded(settings, size) if top and chunk_size is None else None
+    if rows is not None and jax.device_count() > 1:
+        rows = None  # a batch laid across devices is solved as it is
+    options = plan.compile_options(settings, rows or min(size, chunk_size or size))
+    run = _program(options if top else ())
+    args = (
+        key, jnp.asarray(tol_pos, dt), jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
+        jnp.asarray(step if fixed_step else 0.0, dt), active,
     )  # fmt: skip
+    if rows is None:
+        return run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
+                   batch=batch, tail=tail)  # fmt: skip
+    # a bucket's program: the batch flattened and padded to `rows`, solved, then sliced
+    flat_t, flat_q, flat_w = _flatten(
+        chain, target, q0, weights, dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows
+    )
+    flat = run(opts, chain, flat_t, flat_q, flat_w, *args, jnp.int32(size), chunk_size=None,
+               batch=(rows,), tail=tail)  # fmt: skip
+    return _unpad(flat, size=size, batch=batch)
 
 
-def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active, *,
-         chunk_size, batch, tail):  # fmt: skip
+def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active,
+         count, *, chunk_size, batch, tail):  # fmt: skip
     """The solve of checked arguments as one program (no eager operation left to compile
     op by op on a first call): the batch flattened, `solve_batch`, `success` and
-    `status`, the `IKResult` in the batch's shape."""
+    `status`, the `IKResult` in the batch's shape. `count` (traced) or None: the batch
+    is `_flatten`'s, padded, of which the first `count` targets are solved."""
     dt = tol_pos.dtype
-    if q0 is None:
-        q0 = default_q0(chain)
     size = int(np.prod(batch, dtype=np.int64))
-    one = target.shape[target.ndim - tail :]
-    flat_t = jnp.broadcast_to(target, batch + one).astype(dt).reshape((size,) + one)
-    flat_q = jnp.broadcast_to(q0, batch + (chain.dof,)).astype(dt).reshape((size, chain.dof))
+    if count is None:
+        flat = _flat_rows(chain, target, q0, weights, dtype=dt, batch=batch, tail=tail, rows=size)
+        flat_t, flat_q, flat_w = flat
+    else:  # flattened and padded by `_flatten`
+        flat_t, flat_q, flat_w = target, q0, weights
     keys = target_words(key, jnp.arange(size))  # a target's seeds: its index and the key
-    flat_w = None
-    if weights is not None:
-        tail_w = weights.shape[weights.ndim - 1 - len(chain.ee_shape) :]
-        flat_w = jnp.broadcast_to(weights, batch + tail_w).astype(dt)
-        flat_w = flat_w.reshape((size, int(np.prod(tail_w))))
     q, pos, rot, its = solve_batch(
         opts, chain, Goal(flat_t, flat_w), flat_q, keys, tol_pos, tol_rot, max_iters, step,
-        chunk_size, active,
+        chunk_size, active, count,
     )  # fmt: skip
     success = within(chain, pos, rot, tol_pos, tol_rot)
     if opts.limits:
@@ -341,6 +349,41 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
         iterations=its.reshape(batch),
         status=code.reshape(batch),
     )
+
+
+def _flat_rows(chain, target, q0, weights, *, dtype, batch, tail, rows):
+    """(target (rows, ...), q0 (rows, n), weights (rows, w) or None) in `dtype`: the
+    targets' `batch` flattened, q0 (default `default_q0`) and weights broadcast against
+    it, padded to `rows` by repeating the last target (never solved: see `_run`)."""
+    if q0 is None:
+        q0 = default_q0(chain)
+    size = int(np.prod(batch, dtype=np.int64))
+    one = target.shape[target.ndim - tail :]
+    flat_t = jnp.broadcast_to(target, batch + one).astype(dtype).reshape((size,) + one)
+    flat_q = jnp.broadcast_to(q0, batch + (chain.dof,)).astype(dtype)
+    flat_q = flat_q.reshape((size, chain.dof))
+    flat_w = None
+    if weights is not None:
+        tail_w = weights.shape[weights.ndim - 1 - len(chain.ee_shape) :]
+        flat_w = jnp.broadcast_to(weights, batch + tail_w).astype(dtype)
+        flat_w = flat_w.reshape((size, int(np.prod(tail_w))))
+
+    def pad(x):  # (size, ...) -> (rows, ...), the last row repeated
+        if x is None or rows == size:
+            return x
+        return jnp.concatenate([x, jnp.repeat(x[-1:], rows - size, 0)])
+
+    return pad(flat_t), pad(flat_q), pad(flat_w)
+
+
+#: `_flat_rows` as a program of its own, for a padded solve
+_flatten = jax.jit(_flat_rows, static_argnames=("dtype", "batch", "tail", "rows"))
+
+
+@functools.partial(jax.jit, static_argnames=("size", "batch"))
+def _unpad(result, *, size, batch):
+    """The first `size` rows of a padded solve's `IKResult`, in the batch's shape."""
+    return jax.tree_util.tree_map(lambda x: x[:size].reshape(batch + x.shape[1:]), result)
 
 
 def _top_level() -> bool:

@@ -26,6 +26,30 @@ UNSPLIT = {"xla_disable_hlo_passes": "cpu-parallel-task-assigner"}
 UNSPLIT_SLOTS = 512
 
 
+#: the batch sizes up to which a padded batch takes the next power of two (`padded`)
+POWERS_UP_TO = 4096
+
+
+def padded(settings, size: int) -> int | None:
+    """The rows of the program that solves a batch of `size` targets called outside any
+    trace, for `settings` (resolved): the CPU's work queue solves a batch padded to the next
+    power of two (at least 8; above `POWERS_UP_TO`, the next multiple of a quarter of the
+    power of two below), whose extra rows it never takes, so that every batch size of a
+    bucket runs one compiled program; None (the exact size) elsewhere.
+
+    The answers do not change (a target's seeds come from its index, and its answer does
+    not depend on the slots); the padding costs memory and the setup of its rows, not
+    iterations. Within a bucket a new batch size costs two small programs (the padding
+    and the slicing, ~0.1 s) instead of the solver's compile (~2 s on a 2-core Xeon).
+    """
+    if settings.plan != "cpu" or settings.kernel != "xla" or size < 1:
+        return None
+    if size <= POWERS_UP_TO:
+        return max(8, 1 << (size - 1).bit_length())
+    quarter = 1 << ((size.bit_length() - 1) - 2)
+    return -(-size // quarter) * quarter
+
+
 def compile_options(settings, size: int) -> tuple[tuple[str, object], ...]:
     """XLA's compile options for the top-level program of a solve of `size` targets (a
     chunk's) with `settings` (resolved): the fused GPU kernel's kept in a file

@@ -32,9 +32,12 @@ from .residual import Goal, residual_last
 from .residual import converged as within_tol
 
 
-def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, active=None):
+def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, active=None,
+          count=None):  # fmt: skip
     """The work queue over items: target a `Goal` (B, ...), seeds (B, S, n) tried in turn;
-    `active` (n,) bool or None: joints outside it keep their seed's value.
+    `active` (n,) bool or None: joints outside it keep their seed's value; `count` (a
+    traced int32, default B): only the first `count` items are solved (a padded batch:
+    the others are never taken, and their rows of the answers mean nothing).
 
     Returns (q (B, n), iterations (B,)); the residuals at q are left to the caller (one
     evaluation of the whole batch, which rounds alike whatever the chunks).
@@ -184,7 +187,7 @@ def queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, 
         own = own | due
         need = free & ~own
         rank = jnp.cumsum(need, dtype=jnp.int32) - 1
-        fresh_target = need & (s["next"] + rank < size)
+        fresh_target = need & (s["next"] + rank < (size if count is None else count))
         taken = jnp.sum(fresh_target, dtype=jnp.int32)
         idx = jnp.where(fresh_target, s["next"] + rank, idx)
         k = jnp.where(own & ~due, k + d, jnp.where(fresh_target, 0, k))

@@ -40,10 +40,12 @@ class Options:
 
 
 def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, batch,
-          active=None):  # fmt: skip
+          active=None, count=None):  # fmt: skip
     """Solve a flat batch: target a `Goal` (B, ...), q0 (B, n), keys (B,), a chunk of the
     `batch` targets of one call (static; the plan's seeds side by side depend on it);
-    `active` (n,) bool or None: the joints that move (the others keep q0's values).
+    `active` (n,) bool or None: the joints that move (the others keep q0's values);
+    `count` (traced) or None: the first `count` targets of a padded batch (the CPU's work
+    queue only: the others are not solved).
 
     Returns (q (B, n), iterations (B,)).
     """
@@ -72,7 +74,9 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
         seeds = jnp.concatenate([seeds, fill], 1).reshape(size, per, groups, n)
         seeds = seeds.transpose(0, 2, 1, 3).reshape(size * groups, per, n)
         target = jax.tree_util.tree_map(lambda x: jnp.repeat(x, groups, 0), target)
-    q, its = queue(opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, active)
+    q, its = queue(
+        opts, chain, target, seeds, lanes, tol_pos, tol_rot, max_iters, step, active, count
+    )
     if groups == 1:
         return q, its
     e = residual(chain, opts.kind, target, q)[0].astype(dt)
@@ -95,19 +99,27 @@ def pick(chain, opts, q, e, its, tol_pos, tol_rot, goal=None):
 
 @partial(jax.jit, static_argnames=("opts", "chunk_size"))
 def solve_batch(
-    opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size, active=None
-):
+    opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, step, chunk_size, active=None,
+    count=None,
+):  # fmt: skip
     """`solve` over devices and chunks; the answers carry the implicit derivative of
-    `jaxkin._ik.grad`. `target`: a `Goal` (B, ...).
+    `jaxkin._ik.grad`. `target`: a `Goal` (B, ...); `count` (traced) or None: a padded
+    batch's real targets, the first `count` (one device, no chunks, the CPU's plan).
 
     Returns (q (B, n), pos_error (B, *ee_shape), rot_error (B, *ee_shape), iterations (B,)).
     """
     # the loop is never differentiated: derivatives come from the optimality condition
     sg = jax.lax.stop_gradient
-    q, its = _solve_chunks(
-        opts, sg(chain), sg(target), sg(q0), keys, sg(tol_pos), sg(tol_rot), max_iters,
-        sg(step), chunk_size, active,
-    )  # fmt: skip
+    if count is None:
+        q, its = _solve_chunks(
+            opts, sg(chain), sg(target), sg(q0), keys, sg(tol_pos), sg(tol_rot), max_iters,
+            sg(step), chunk_size, active,
+        )  # fmt: skip
+    else:
+        q, its = solve(
+            opts, sg(chain), sg(target), sg(q0), keys, sg(tol_pos), sg(tol_rot), max_iters,
+            sg(step), q0.shape[0], active, count,
+        )  # fmt: skip
     # the residuals at the answers, of the whole batch at once: the same rounding whatever
     # the chunks (inside the solver's loop, XLA may split a computation into kernels that
     # round apart)
