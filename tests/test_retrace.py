@@ -123,6 +123,24 @@ def test_ik_does_not_recompile():
     assert seen == [], seen
 
 
+def test_batch_sizes_of_a_bucket_share_the_solver():
+    """A top-level call on the CPU pads its batch to a power of two (`plan.padded`): 5, 7
+    and 8 targets run the solver compiled for 8 (only the padding and the slicing compile
+    anew), with the answers of the 5 solved at their own size inside a caller's jit."""
+    rng = np.random.default_rng(9)
+    targets, q0 = rng.uniform(-1, 1, (8, 2)), rng.normal(size=(8, 3))
+    exact = jax.jit(lambda t, q: jk.ik(_planar(), t, q, **IK_OPTS))  # no padding in a trace
+    jk.ik(_planar(), targets[:6], q0[:6], **IK_OPTS)  # the bucket's solver, compiled
+    for size in (5, 7, 8):
+        with compile_events() as seen:
+            res = jax.block_until_ready(jk.ik(_planar(), targets[:size], q0[:size], **IK_OPTS))
+        assert not [name for _, name in seen if "_run" in str(name)], seen
+        if size == 5:
+            want = exact(targets[:size], q0[:size])
+            for name in ("q", "iterations", "status", "pos_error", "success"):
+                np.testing.assert_array_equal(getattr(res, name), getattr(want, name), name)
+
+
 def test_ik_legacy_key_shares_the_compile():
     target, q0 = _ik_problem(0)
     jk.ik(_planar(), target, q0, key=jax.random.key(3), **IK_OPTS)
