@@ -198,9 +198,13 @@ def ik(
       too); the others solve. A joint whose lower and upper limits are equal is locked at
       that value anyway.
 
-    **On a CPU:** called outside any jit, a batch of up to 4096 targets (a work queue of at
-    most 512 slots) compiles with XLA's splitting of fusions across threads off: at this
-    size the parts cost more in waiting than they save (UR5, 1000 targets: 12 against
+    **On a CPU:** called outside any jit, a batch is solved padded to its bucket (the next
+    power of two, at least 8; above 4096 targets the next multiple of a quarter of the
+    power of two below), whose extra rows are never solved: every batch size of a bucket
+    runs one compiled solver (a new size in it costs ~0.1 s, not a compile), with the same
+    answers. A batch of up to 4096 targets (a work queue of at most 512 slots) compiles
+    with XLA's splitting of fusions across threads off: at this size the parts cost more
+    in waiting than they save (UR5, 1000 targets: 12 against
     13.5 ms on 2 cores, and half the CPU time). Inside a jit of your own, the program is
     compiled with your jit's options: there, pass
     ``compiler_options={"xla_disable_hlo_passes": "cpu-parallel-task-assigner"}`` to
