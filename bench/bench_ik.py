@@ -411,7 +411,15 @@ def first_call_child(robot: str, n: int, restarts: int) -> None:
     res = jax.block_until_ready(jk.ik(prob.chain, t32, q32, restarts=restarts))
     second = time.perf_counter() - start
     ok = judge(prob.ref, res.q, targets, prob.lo, prob.hi)[0]
-    print(json.dumps(dict(load_s=load_s, first_s=first, second_s=second, ok=float(ok.mean()))))
+    # a new batch size (one target fewer: on a CPU, in the same bucket of padded sizes)
+    start = time.perf_counter()
+    jax.block_until_ready(jk.ik(prob.chain, t32[1:], q32[1:], restarts=restarts))
+    other = time.perf_counter() - start
+    print(
+        json.dumps(
+            dict(load_s=load_s, first_s=first, second_s=second, other_s=other, ok=float(ok.mean()))
+        )
+    )
 
 
 def first_call(args, robot: str, n: int) -> None:
@@ -435,11 +443,12 @@ def first_call(args, robot: str, n: int) -> None:
                 fmt_seconds(r["load_s"]),
                 fmt_seconds(r["first_s"]),
                 fmt_seconds(r["second_s"]),
+                fmt_seconds(r["other_s"]),
                 f"{100 * r['ok']:.2f} %",
             ]
         )
     print_table(
-        ["", "jk.load (+ MJCF)", "first call", "second call", "success"],
+        ["", "jk.load (+ MJCF)", "first call", "second call", f"then {n - 1} targets", "success"],
         rows,
         title=f"{robot}: first call of jk.ik(chain, T, q0, restarts={restarts}), {n} targets, "
         f"float32, as a user writes it (trace + compile + run, no jit of their own), in fresh "
