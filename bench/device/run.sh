@@ -96,6 +96,9 @@ for SECTION in "$@"; do
     replay)
         run replay python3 bench_replay.py --sizes 1024,8192,65536 --runs 5
         ;;
+    replay-short)  # the replay at both ends, few runs (the kernel's step in two parts)
+        run replay python3 bench_replay.py --sizes 1024,65536 --runs 3
+        ;;
     *)
         echo "unknown section $SECTION"
         ;;
