@@ -296,8 +296,9 @@ def _replay_one(mx, start, q_cmd, qd_cmd, qdd_cmd, tau_in, limit, omega, flags, 
 def _inverse_dynamics(mx, d0, q_cmd, qd_cmd, qdd_cmd, *, qadr, dadr):
     """(..., T, n) torques ``M qdd_cmd + c - f_passive`` at the commanded states of
     (..., T, n) commands, in the model's dtype; the model's other joints (a gripper's, say)
-    at rest where they start. The rows run in turn (`lax.map`): a vmap over them made
-    XLA's compile of MJX's stages three times as long on a CPU."""
+    at rest where they start. A trajectory's ticks run in turn (`lax.map`), the
+    trajectories side by side (`vmap`): a vmap over the ticks too made XLA's compile of
+    MJX's stages three times as long on a CPU."""
     steps, n = q_cmd.shape[-2:]
     qadr, dadr = _index(qadr), _index(dadr)
 
@@ -307,8 +308,9 @@ def _inverse_dynamics(mx, d0, q_cmd, qd_cmd, qdd_cmd, *, qadr, dadr):
         return ctl.computed_torque(mass, bias, 0.0, qc, qdc, qc, qdc, qddc)
 
     dt = d0.qpos.dtype
-    rows = tuple(jnp.reshape(a, (-1, n)).astype(dt) for a in (q_cmd, qd_cmd, qdd_cmd))
-    return jnp.reshape(jax.lax.map(one, rows), q_cmd.shape)
+    rows = tuple(jnp.reshape(a, (-1, steps, n)).astype(dt) for a in (q_cmd, qd_cmd, qdd_cmd))
+    torques = jax.vmap(lambda *motion: jax.lax.map(one, motion))(*rows)
+    return jnp.reshape(torques, q_cmd.shape)
 
 
 def _at(d, q, qd, qadr, dadr):
