@@ -204,9 +204,9 @@ def ik(
     runs one compiled solver (a new size in it costs ~0.1 s, not a compile), with the same
     answers. A batch of up to 4096 targets (a work queue of at most 512 slots) compiles
     with XLA's splitting of fusions across threads off: at this size the parts cost more
-    in waiting than they save (UR5, 1000 targets: 12 against
-    13.5 ms on 2 cores, and half the CPU time). Inside a jit of your own, the program is
-    compiled with your jit's options: there, pass
+    in waiting than they save (UR5, 1000 targets: 12 against 13.5 ms on 2 cores, and half
+    the CPU time). Inside a jit of your own, the program is compiled with your jit's
+    options: there, pass
     ``compiler_options={"xla_disable_hlo_passes": "cpu-parallel-task-assigner"}`` to
     ``jax.jit`` for the same effect.
 
