@@ -50,6 +50,7 @@ from _common import (  # noqa: E402
 )
 
 import jaxkin as jk  # noqa: E402
+from jaxkin import _fk_fused  # noqa: E402
 from jaxkin._math.trig import sincos as _sincos  # noqa: E402
 
 SECTIONS = ("planar", "spatial", "first-call", "throughput", "kernels")
@@ -276,10 +277,21 @@ def section_throughput(args):
         "planar 10R": jk.planar(np.ones(10, np.float32)),
         "Panda 7R": jk.load(panda_urdf(), ee="panda_link8"),
     }
-    funcs = {"fk (all frames)": jk.fk, "jacobian (ee, analytic)": jk.jacobian}
+    funcs = {
+        "fk (all frames)": jk.fk,
+        "end_effector": jk.end_effector,
+        "jacobian (ee, analytic)": jk.jacobian,
+    }
+    # where the GPU kernel serves these (jaxkin._fk_fused), XLA's program beside it
+    xla = {
+        "fk (all frames), XLA": lambda arm, q: arm._frames(q),
+        "end_effector, XLA": lambda arm, q: arm._end_effector(q),
+        "jacobian (ee), XLA": lambda arm, q: arm._jacobians(q)[..., -1, :, :],
+    }
     rows = []
     for model, arm in models.items():
-        for fname, f in funcs.items():
+        fused = _fk_fused.applies(arm, jnp.zeros((1, arm.dof), jnp.float32))
+        for fname, f in {**funcs, **(xla if fused else {})}.items():
             for batch in args.sizes:
                 q = jnp.asarray(random_q(arm, batch))
                 t = time_jit(f, arm, q, runs=args.runs)

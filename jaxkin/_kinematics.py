@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _fk_fused
 from . import _validate as v
 from ._errors import JaxkinError
 from ._model.chain import check_chain
@@ -51,15 +52,25 @@ def end_effector(chain, q):
 # The kernels run jitted, also when called eagerly: one compile per chain structure, shape
 # and dtype, then cached. Op by op, every eager call re-traced and re-compiled the spatial
 # kernel's `lax.scan` (its body is a fresh closure each time) and dispatched dozens of ops.
-# Under an outer `jit` these inline.
+# Under an outer `jit` these inline. On a GPU, a serial chain's fk, end effector and
+# end-effector Jacobian are one fused kernel (`jaxkin._fk_fused`).
 @jax.jit
 def _frames(chain, q):
+    if _fk_fused.applies(chain, q):
+        return _fk_fused.run(chain, q, "frames")
     return chain._frames(q)
 
 
 @jax.jit
 def _end_effector(chain, q):
+    if _fk_fused.applies(chain, q):
+        return _fk_fused.run(chain, q, "ee")
     return chain._end_effector(q)
+
+
+@jax.jit
+def _ee_jacobian(chain, q):
+    return _fk_fused.run(chain, q, "jacobian")
 
 
 @partial(jax.jit, static_argnames=("method", "eps"))
@@ -167,6 +178,12 @@ def jacobian(chain, q, *, frame=None, method="analytic", eps=None):
         k = int(np.prod(chain.ee_shape))
         return jacobians(chain, q, method=method, eps=eps)[..., chain.frame_count - k :, :, :]
     i = v.frame_index(chain, -1 if frame is None else frame)
+    if method == "analytic" and i == chain.frame_count - 1:
+        check_chain(chain)
+        q = v.joint_config(chain, q)
+        _check_eps(eps)
+        if _fk_fused.applies(chain, q):  # the end effector's alone, by the GPU kernel
+            return _ee_jacobian(chain, q)
     return jacobians(chain, q, method=method, eps=eps)[..., i, :, :]
 
 

@@ -81,9 +81,8 @@ for SECTION in "$@"; do
         run profile-ik python3 device/profile.py ik --n 2000
         run profile-fk python3 device/profile.py fk --n 1e7
         ;;
-    fk)
+    fk)  # the fused fk kernel (jaxkin._fk_fused) and XLA's program, side by side
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
-        run fk-no-unroll python3 bench_fk.py --only throughput --sizes 1e7 --runs 5 --unroll none
         ;;
     kernels)  # the planar kernel candidates at 1e7
         run fk-kernels python3 bench_fk.py --kernels --kernel-batch 10000000 --runs 5

@@ -32,46 +32,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._math.so3 import log_entries
-from .._model.spatial import SpatialChain, joint_constants
+from .._model import unrolled
+from .._model.spatial import SpatialChain
 from . import kernel_cache, lm
 from .seeds import pcg, seed_box
 
-# layout of the constants vector: per joint, the table c1, c0, c2 (27), the fixed shift
-# (3), the slide direction w (3), the axis (3), the reference (1), the limits (2)
-_TABLE, _POS, _W, _AXIS, _REF, _LO, _HI, _PER_JOINT = 0, 27, 30, 33, 36, 37, 38, 39
-#: after the joints: the end transform (rotation 9, row-major, then shift 3), then the
-#: tolerances (position, rotation) and max_iters (as a float), then the box that seeds are
-#: drawn from (`jaxkin._ik.seeds.seed_box`: n lower bounds, n upper bounds)
-_END = 12
+#: after the chain (`jaxkin._model.unrolled.spatial_constants`): the tolerances (position,
+#: rotation) and max_iters (as a float), then the box that seeds are drawn from
+#: (`jaxkin._ik.seeds.seed_box`: n lower bounds, n upper bounds)
+_LO, _HI, _PER_JOINT, _END = unrolled.LO, unrolled.HI, unrolled.PER_JOINT, unrolled.END
 
 
 def constants(chain, dt, tol_pos, tol_rot, max_iters):
     """The chain and the solver's scalars as one (C,) vector of dtype `dt`."""
-    n = chain.dof
-    table, w = joint_constants(chain, dt)
-    joints = jnp.concatenate(
-        [
-            table.reshape(n, 27),
-            chain.A_pos[:n].astype(dt),
-            w,
-            chain.axes.astype(dt),
-            chain.refs.astype(dt)[:, None],
-            chain.limits.astype(dt),
-        ],
-        1,
-    )
-    end = jnp.concatenate([chain.A_rot[n].astype(dt).reshape(9), chain.A_pos[n].astype(dt)])
     scalars = jnp.stack([tol_pos, tol_rot, max_iters]).astype(dt)
     box = jnp.concatenate(seed_box(chain)).astype(dt)
-    return jnp.concatenate([joints.reshape(-1), end, scalars, box])
-
-
-def _compose(x, t):
-    """[R | p] x [L | l] as (rot 3x3 lists, pos 3 list) pairs."""
-    (r, p), (lr, lp) = x, t
-    rot = [[sum(r[i][k] * lr[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
-    pos = [p[i] + sum(r[i][k] * lp[k] for k in range(3)) for i in range(3)]
-    return rot, pos
+    return jnp.concatenate([unrolled.spatial_constants(chain, dt), scalars, box])
 
 
 def pose_jacobian(c, joints, q):
@@ -80,40 +56,8 @@ def pose_jacobian(c, joints, q):
     `c(i)`: entry i of `constants`; `joints`: the chain's "R"/"P" letters; `q`: n
     vectors. Returns ((rot, pos), jac) with jac 6 rows (v, omega) of n vectors.
     """
-    x = None
-    lines = []
-    for k, kind in enumerate(joints):
-        base = k * _PER_JOINT
-        table = [[[c(base + _TABLE + 9 * s + 3 * i + j) for j in range(3)] for i in range(3)]
-                 for s in range(3)]  # fmt: skip
-        theta = q[k] - c(base + _REF)
-        shift = [c(base + _POS + i) for i in range(3)]
-        if kind == "R":
-            sin, cos = jnp.sin(theta), jnp.cos(theta)
-            rot = [[table[0][i][j] + table[1][i][j] * cos + table[2][i][j] * sin
-                    for j in range(3)] for i in range(3)]  # fmt: skip
-        else:
-            rot = table[0]
-            shift = [shift[i] + c(base + _W + i) * theta for i in range(3)]
-        x = (rot, shift) if x is None else _compose(x, (rot, shift))
-        axis = [c(base + _AXIS + i) for i in range(3)]
-        z = [sum(x[0][i][m] * axis[m] for m in range(3)) for i in range(3)]
-        lines.append((z, x[1]))
-    end0 = len(joints) * _PER_JOINT
-    end = ([[c(end0 + 3 * i + j) for j in range(3)] for i in range(3)],
-           [c(end0 + 9 + i) for i in range(3)])  # fmt: skip
-    rot, pos = _compose(x, end)
-    jac = [[None] * len(joints) for _ in range(6)]
-    for k, (kind, (z, p)) in enumerate(zip(joints, lines, strict=True)):
-        if kind == "R":
-            d = [pos[i] - p[i] for i in range(3)]
-            lin = [z[1] * d[2] - z[2] * d[1], z[2] * d[0] - z[0] * d[2], z[0] * d[1] - z[1] * d[0]]
-            ang = z
-        else:
-            lin, ang = z, [0.0 * z[0]] * 3
-        for i in range(3):
-            jac[i][k], jac[3 + i][k] = lin[i], ang[i]
-    return (rot, pos), jac
+    frames, (rot, pos), axes = unrolled.spatial_frames(c, joints, q, axes=True)
+    return (rot, pos), unrolled.spatial_jacobian(joints, frames, axes, pos)
 
 
 def residual(c, joints, kind, t, q):

@@ -1,0 +1,198 @@
+"""Forward kinematics as one fused GPU kernel (Pallas, Triton), for `jk.fk` and
+`jk.end_effector` on an NVIDIA GPU.
+
+XLA's program for the chains' own kernels (`jaxkin._model.planar`, `jaxkin._model.spatial`)
+computes with the batch axis last and transposes at both ends, in several kernels that each
+read and write their intermediates: on an H100 at batch 1e7 it moved about a tenth of the
+card's memory bandwidth (bench/README.md, "On a GPU"). Here one kernel reads each item's
+joint values once and writes its frames once, in the result's own batch-first layout: a
+program holds `BLOCK` items, one GPU thread each, computes every frame in registers
+(`jaxkin._model.unrolled`), and stores an item's entries side by side as tiles of rows
+(power-of-two widths; Triton's layout conversion makes the stores coalesced).
+
+The kernel is never differentiated: a custom JVP gives the tangent of the chain's own
+kernel, so `jax.grad`, `jax.jacfwd` and friends of `jk.fk` see XLA's derivative (in the
+chain's geometry too). Under `jax.vmap`, Pallas adds a grid axis.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from ._errors import JaxkinError
+from ._model import unrolled
+from ._model.planar import PlanarChain
+from ._model.spatial import SpatialChain
+
+#: items per kernel program (one thread each) and the program's warps
+BLOCK, WARPS = 128, 4
+#: the widest tile stored at once (entries per item): a (BLOCK, 64) float32 tile passes
+#: through 32 KiB of shared memory on its way to coalesced stores
+TILE = 64
+
+
+#: the environment variable that picks the kernel: "fused" wherever the chain fits (through
+#: Pallas' interpreter off a GPU, slowly: for debugging), "xla" never, unset by `applies`
+ENV = "JAXKIN_FK_KERNEL"
+
+
+def applies(chain, q) -> bool:
+    """Whether the kernel serves `jk.fk`, `jk.end_effector` and `jk.jacobian` (the end
+    effector's, analytic) of `chain` at `q`: an unbatched planar or spatial chain,
+    float32 or float64, on one NVIDIA GPU that Pallas' Triton backend supports (as for
+    the fused IK kernel, `jaxkin._ik.fused.available`), unless `ENV` says otherwise.
+    Decided when a program is traced."""
+    from ._ik import fused  # the GPU checks are shared with the IK kernel
+
+    choice = os.environ.get(ENV, "")
+    if choice not in ("", "fused", "xla"):
+        raise JaxkinError(f"{ENV}: expected 'fused' or 'xla' (or unset), got {choice!r}")
+    if choice == "xla" or not _chain_fits(chain):
+        return False
+    if _dtype(chain, q) not in (jnp.float32, jnp.float64):
+        return False
+    if choice == "fused":
+        return True
+    if jax.default_backend() != "gpu" or jax.device_count() != 1:
+        return False
+    return fused._capability() >= 8.0 and fused._triton()
+
+
+def run(chain, q, what):
+    """`compute` where `applies` said so: on a GPU the kernel, elsewhere its interpreter."""
+    return compute(chain, q, what, jax.default_backend() != "gpu")
+
+
+def _chain_fits(chain) -> bool:
+    if isinstance(chain, PlanarChain):
+        return all(getattr(chain, k).ndim == 1 for k in ("link_lengths", "offsets", "base"))
+    return isinstance(chain, SpatialChain)
+
+
+def _dtype(chain, q):
+    return jnp.result_type(q, chain.link_lengths if isinstance(chain, PlanarChain) else chain.A_pos)
+
+
+#: what the kernel computes: every frame (`jk.fk`), the end effector's pose
+#: (`jk.end_effector`), or the end effector's geometric Jacobian (`jk.jacobian`)
+WHAT = ("frames", "ee", "jacobian")
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(2, 3))
+def compute(chain, q, what="frames", interpret=False):
+    """`what` of `chain` at `q` (`WHAT`), computed by the kernel, in the shape and dtype of
+    the chain's own kernel (`interpret`: by Pallas' interpreter, on any machine)."""
+    return _launch(chain, q, what, interpret)
+
+
+def _own(chain, q, what):
+    """The chain's own (XLA) kernel for `what`."""
+    if what == "frames":
+        return chain._frames(q)
+    if what == "ee":
+        return chain._end_effector(q)
+    return chain._ee_pose_jacobian(q)[1]
+
+
+@compute.defjvp
+def _compute_jvp(what, interpret, primals, tangents):
+    _, tangent = jax.jvp(lambda chain, q: _own(chain, q, what), primals, tangents)
+    return _launch(*primals, what, interpret), tangent
+
+
+def chunks(width: int) -> list[int]:
+    """`width` as a sum of powers of two of at most `TILE`, largest first: the widths
+    of the tiles an item's entries are stored in."""
+    out = [TILE] * (width // TILE)
+    rest = width % TILE
+    return out + [1 << b for b in reversed(range(rest.bit_length())) if rest >> b & 1]
+
+
+def tile(entries):
+    """2^k entries (each (BLOCK,)) -> the (BLOCK, 2^k) tile with entry j in column j.
+
+    Triton joins two tensors into a new last axis of 2 (`jnp.stack`, two at a time), so
+    the tile is a tree of joins: entry j and j + 2^(k-1) first, then by the lower bits,
+    which leaves the axes in the order of j's bits, highest first."""
+    parts = list(entries)
+    while len(parts) > 1:
+        half = len(parts) // 2
+        parts = [jnp.stack([parts[i], parts[i + half]], -1) for i in range(half)]
+    return parts[0].reshape(parts[0].shape[0], -1)
+
+
+def entries(chain, c, q, what):
+    """An item's output entries in the result's row-major order."""
+    joints = chain.joints
+    if isinstance(chain, PlanarChain):
+        xs, ys, ths = unrolled.planar_frames(c, joints, q)
+        if what == "jacobian":
+            return sum(unrolled.planar_jacobian(joints, xs, ys, ths), [])
+        poses = list(zip(xs, ys, ths, strict=True))
+        return list(poses[-1]) if what == "ee" else sum(map(list, poses), [])
+    joint_frames, ee, axes = unrolled.spatial_frames(c, joints, q, axes=what == "jacobian")
+    if what == "jacobian":
+        return sum(unrolled.spatial_jacobian(joints, joint_frames, axes, ee[1]), [])
+    out = []
+    for rot, pos in [ee] if what == "ee" else joint_frames + [ee]:
+        for i in range(3):
+            out += rot[i] + [pos[i]]
+        out += [0.0, 0.0, 0.0, 1.0]
+    return out
+
+
+def _shape(chain, q, what):
+    """The result's shape: (..., F, *pose), (..., *pose) or (..., task, n)."""
+    if what == "jacobian":
+        return q.shape[:-1] + (chain.task_dim, chain.dof)
+    return q.shape[:-1] + (() if what == "ee" else (chain.frame_count,)) + chain.pose_shape
+
+
+def _launch(chain, q, what, interpret):
+    from jax.experimental import pallas as pl  # only where the kernel runs
+    from jax.experimental.pallas import triton as plgpu
+
+    dt = _dtype(chain, q)
+    planar = isinstance(chain, PlanarChain)
+    shape = _shape(chain, q, what)
+    width = math.prod(shape[q.ndim - 1 :])
+    consts = (unrolled.planar_constants if planar else unrolled.spatial_constants)(chain, dt)
+    flat = q.astype(dt).reshape(-1, chain.dof)
+    size = flat.shape[0]
+    if size == 0:
+        return jnp.zeros(shape, dt)
+
+    def kernel(c_ref, q_ref, o_ref):
+        values = [c_ref[i] for i in range(consts.shape[0])]
+        start = pl.program_id(0) * BLOCK
+        valid = start + jnp.arange(BLOCK, dtype=jnp.int32) < size
+        rows = pl.ds(start, BLOCK)
+        qs = [plgpu.load(q_ref.at[rows, jnp.int32(j)], mask=valid, other=0.0) for j in range(chain.dof)]
+        out = entries(chain, values.__getitem__, qs, what)
+        out = [jnp.broadcast_to(jnp.asarray(e, dt), (BLOCK,)) for e in out]
+        col = 0
+        for k in chunks(width):
+            if k == 1:
+                plgpu.store(o_ref.at[rows, jnp.int32(col)], out[col], mask=valid)
+            else:
+                mask = jnp.broadcast_to(valid[:, None], (BLOCK, k))
+                plgpu.store(o_ref.at[rows, pl.ds(jnp.int32(col), k)], tile(out[col : col + k]), mask=mask)
+            col += k
+
+    params = {}
+    if not interpret:
+        params["compiler_params"] = plgpu.CompilerParams(num_warps=WARPS, num_stages=1)
+    out = pl.pallas_call(
+        kernel,
+        grid=(-(-size // BLOCK),),
+        out_shape=jax.ShapeDtypeStruct((size, width), dt),
+        interpret=interpret,
+        **params,
+    )(consts, flat)
+    return out.reshape(shape)
+
