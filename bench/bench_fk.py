@@ -282,11 +282,13 @@ def section_throughput(args):
         "end_effector": jk.end_effector,
         "jacobian (ee, analytic)": jk.jacobian,
     }
-    # where the GPU kernel serves these (jaxkin._fk_fused), XLA's program beside it
+    # where the GPU kernel serves these (jaxkin._fk_fused), XLA's program beside it, and
+    # the kernel storing entry by entry (strided stores) instead of in tiles
     xla = {
         "fk (all frames), XLA": lambda arm, q: arm._frames(q),
         "end_effector, XLA": lambda arm, q: arm._end_effector(q),
         "jacobian (ee), XLA": lambda arm, q: arm._jacobians(q)[..., -1, :, :],
+        "fk (all frames), entry stores": lambda arm, q: _fk_fused.compute(arm, q, "frames"),
     }
     rows = []
     for model, arm in models.items():
@@ -294,7 +296,12 @@ def section_throughput(args):
         for fname, f in {**funcs, **(xla if fused else {})}.items():
             for batch in args.sizes:
                 q = jnp.asarray(random_q(arm, batch))
-                t = time_jit(f, arm, q, runs=args.runs)
+                tile = _fk_fused.TILE
+                _fk_fused.TILE = 1 if fname.endswith("entry stores") else tile  # read when traced
+                try:
+                    t = time_jit(f, arm, q, runs=args.runs)
+                finally:
+                    _fk_fused.TILE = tile
                 err = fk_error(arm, q[:1000]) if fname.startswith("fk") else None
                 # the least memory traffic a kernel can have: read q once, write the outputs
                 out = jax.eval_shape(f, arm, q)

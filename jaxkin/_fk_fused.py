@@ -172,7 +172,10 @@ def _launch(chain, q, what, interpret):
         start = pl.program_id(0) * BLOCK
         valid = start + jnp.arange(BLOCK, dtype=jnp.int32) < size
         rows = pl.ds(start, BLOCK)
-        qs = [plgpu.load(q_ref.at[rows, jnp.int32(j)], mask=valid, other=0.0) for j in range(chain.dof)]
+        qs = [
+            plgpu.load(q_ref.at[rows, jnp.int32(j)], mask=valid, other=0.0)
+            for j in range(chain.dof)
+        ]
         out = entries(chain, values.__getitem__, qs, what)
         out = [jnp.broadcast_to(jnp.asarray(e, dt), (BLOCK,)) for e in out]
         col = 0
@@ -181,7 +184,9 @@ def _launch(chain, q, what, interpret):
                 plgpu.store(o_ref.at[rows, jnp.int32(col)], out[col], mask=valid)
             else:
                 mask = jnp.broadcast_to(valid[:, None], (BLOCK, k))
-                plgpu.store(o_ref.at[rows, pl.ds(jnp.int32(col), k)], tile(out[col : col + k]), mask=mask)
+                plgpu.store(
+                    o_ref.at[rows, pl.ds(jnp.int32(col), k)], tile(out[col : col + k]), mask=mask
+                )
             col += k
 
     params = {}
@@ -195,4 +200,3 @@ def _launch(chain, q, what, interpret):
         **params,
     )(consts, flat)
     return out.reshape(shape)
-
