@@ -17,6 +17,7 @@ chain's geometry too). Under `jax.vmap`, Pallas adds a grid axis.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from functools import partial
@@ -87,7 +88,30 @@ WHAT = ("frames", "ee", "jacobian")
 def compute(chain, q, what="frames", interpret=False):
     """`what` of `chain` at `q` (`WHAT`), computed by the kernel, in the shape and dtype of
     the chain's own kernel (`interpret`: by Pallas' interpreter, on any machine)."""
-    return _launch(chain, q, what, interpret)
+    return _kernel(what, interpret)(chain, q)
+
+
+@functools.cache
+def _kernel(what, interpret):
+    """The launch of `what`, with its own rule under `jax.vmap`: a mapped q's axis joins
+    the batch of one launch (Pallas' own rule would add a grid axis, one program per
+    mapped row: at `jax.vmap(jk.fk)` over 1e6 configurations, 1e6 programs of one item
+    each), and mapped chains take their own kernels."""
+
+    @jax.custom_batching.custom_vmap
+    def kernel(chain, q):
+        return _launch(chain, q, what, interpret)
+
+    @kernel.def_vmap
+    def _mapped(axis_size, in_batched, chain, q):
+        chain_mapped, q_mapped = in_batched
+        if not any(jax.tree.leaves(chain_mapped)):
+            return kernel(chain, q), True  # q mapped on axis 0: one more leading axis
+        axes = jax.tree.map(lambda b: 0 if b else None, chain_mapped)
+        own = jax.vmap(partial(_own, what=what), in_axes=(axes, 0 if q_mapped else None))
+        return own(chain, q), True
+
+    return kernel
 
 
 def _own(chain, q, what):
@@ -102,7 +126,7 @@ def _own(chain, q, what):
 @compute.defjvp
 def _compute_jvp(what, interpret, primals, tangents):
     _, tangent = jax.jvp(lambda chain, q: _own(chain, q, what), primals, tangents)
-    return _launch(*primals, what, interpret), tangent
+    return _kernel(what, interpret)(*primals), tangent
 
 
 def chunks(width: int) -> list[int]:

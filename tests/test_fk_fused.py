@@ -118,24 +118,31 @@ def test_tiles_cover_the_row():
     np.testing.assert_array_equal(cols, np.tile(np.arange(16.0), (3, 1)))
 
 
+def _triton_grid(f, *args):
+    """The grid of the one Triton kernel that `f` lowers to for CUDA."""
+    exp = jax.export.export(
+        jax.jit(f),
+        platforms=["cuda"],
+        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")],
+    )(*args)
+    module = exp.mlir_module()
+    assert module.count("__gpu$xla.gpu.triton") == 1
+    call = next(line for line in module.splitlines() if "@__gpu$xla.gpu.triton(" in line)
+    return int(re.search(r"\bgrid_x = (\d+) : i32", call).group(1))
+
+
 @pytest.mark.parametrize("name", ["planar RPR", "Panda"])
 def test_lowers_to_triton_for_a_gpu(chains, name):
     """Each output lowers for CUDA to one Triton kernel, on a grid of one program per 128
-    items."""
+    items; under jax.vmap too (the mapped axis joins the launch's batch)."""
     chain = chains[name]
     for what in WHAT:
         for size in (5, 300):
-            exp = jax.export.export(
-                jax.jit(lambda ch, q, w=what: _fk_fused.compute(ch, q, w, False)),
-                platforms=["cuda"],
-                disabled_checks=[
-                    jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")
-                ],
-            )(chain, jnp.zeros((size, chain.dof), jnp.float32))
-            module = exp.mlir_module()
-            assert module.count("__gpu$xla.gpu.triton") == 1, what
-            call = next(line for line in module.splitlines() if "@__gpu$xla.gpu.triton(" in line)
-            assert re.search(r"\bgrid_x = ([^,]*)", call).group(1) == f"{-(-size // 128)} : i32"
+            q = jnp.zeros((size, chain.dof), jnp.float32)
+            grid = _triton_grid(lambda ch, x, w=what: _fk_fused.compute(ch, x, w), chain, q)
+            assert grid == -(-size // 128), what
+    mapped = jax.vmap(lambda x: _fk_fused.compute(chain, x, "frames"))
+    assert _triton_grid(mapped, jnp.zeros((300, chain.dof), jnp.float32)) == 3
 
 
 def test_used_only_where_it_applies(chains, monkeypatch):
