@@ -25,6 +25,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from . import _device
 from ._errors import JaxkinError
 from ._model import unrolled
 from ._model.planar import PlanarChain
@@ -44,12 +45,9 @@ ENV = "JAXKIN_FK_KERNEL"
 
 def applies(chain, q) -> bool:
     """Whether the kernel serves `jk.fk`, `jk.end_effector` and `jk.jacobian` (the end
-    effector's, analytic) of `chain` at `q`: an unbatched planar or spatial chain,
-    float32 or float64, on one NVIDIA GPU that Pallas' Triton backend supports (as for
-    the fused IK kernel, `jaxkin._ik.fused.available`), unless `ENV` says otherwise.
-    Decided when a program is traced."""
-    from ._ik import fused  # the GPU checks are shared with the IK kernel
-
+    effector's, analytic) of `chain` at `q`: an unbatched planar or spatial chain, float32
+    or float64, on one NVIDIA GPU that Pallas' Triton backend supports
+    (`jaxkin._device`), unless `ENV` says otherwise. Decided when a program is traced."""
     choice = os.environ.get(ENV, "")
     if choice not in ("", "fused", "xla"):
         raise JaxkinError(f"{ENV}: expected 'fused' or 'xla' (or unset), got {choice!r}")
@@ -57,11 +55,7 @@ def applies(chain, q) -> bool:
         return False
     if _dtype(chain, q) not in (jnp.float32, jnp.float64):
         return False
-    if choice == "fused":
-        return True
-    if jax.default_backend() != "gpu" or jax.device_count() != 1:
-        return False
-    return fused._capability() >= 8.0 and fused._triton()
+    return choice == "fused" or _device.fused_kernels()
 
 
 def run(chain, q, what):

@@ -20,8 +20,7 @@ import pytest
 from oracles import ARM5, PANDA, np_planar_fk
 
 import jaxkin as jk
-from jaxkin import _fk_fused
-from jaxkin._ik import fused as _ik_fused
+from jaxkin import _device, _fk_fused
 
 WHAT = _fk_fused.WHAT
 #: two programs, the second one part full (the masked loads and stores), and a leading axis
@@ -150,17 +149,17 @@ def test_used_only_where_it_applies(chains, monkeypatch):
     q = jnp.zeros((1, panda.dof), jnp.float32)
     assert not _fk_fused.applies(panda, q)  # on a CPU: XLA's program
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    monkeypatch.setattr(_ik_fused, "_capability", lambda: 8.0)
-    monkeypatch.setattr(_ik_fused, "_triton", lambda: True)
+    monkeypatch.setattr(_device, "capability", lambda: 8.0)
+    monkeypatch.setattr(_device, "triton", lambda: True)
     assert _fk_fused.applies(panda, q) == (jax.device_count() == 1)
     if jax.device_count() == 1:
         stacked = dataclasses.replace(planar, link_lengths=jnp.ones((2, 3)))  # a batch of chains
         assert not _fk_fused.applies(stacked, jnp.zeros((2, 3)))
         assert _fk_fused.applies(planar, jnp.zeros((1, 3)))
-        monkeypatch.setattr(_ik_fused, "_capability", lambda: 7.5)
+        monkeypatch.setattr(_device, "capability", lambda: 7.5)
         assert not _fk_fused.applies(panda, q)
     monkeypatch.setenv(_fk_fused.ENV, "xla")
-    monkeypatch.setattr(_ik_fused, "_capability", lambda: 8.0)
+    monkeypatch.setattr(_device, "capability", lambda: 8.0)
     assert not _fk_fused.applies(panda, q)
     monkeypatch.setenv(_fk_fused.ENV, "cuda")
     with pytest.raises(jk.JaxkinError, match=_fk_fused.ENV):

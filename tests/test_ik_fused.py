@@ -25,6 +25,7 @@ from oracles import ARM5, PANDA
 from scipy.spatial.transform import Rotation
 
 import jaxkin as jk
+from jaxkin import _device
 from jaxkin._ik import config, plan
 from jaxkin._ik import fused as _ik_fused
 from jaxkin._ik.config import Settings, settings
@@ -390,7 +391,7 @@ def test_used_only_where_it_applies(arm5, monkeypatch):
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     assert not available()  # a device without a CUDA capability
     for capability, used in [(7.5, False), (8.0, True), (9.0, True)]:
-        monkeypatch.setattr(_ik_fused, "_capability", lambda c=capability: c)
+        monkeypatch.setattr(_device, "capability", lambda c=capability: c)
         assert available() == (used and jax.device_count() == 1)
     monkeypatch.setenv("JAXKIN_IK_KERNEL", "xla")
     assert config.current().kernel == "xla"

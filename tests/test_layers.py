@@ -15,8 +15,10 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 LAYERS = (
     "_errors",
     "_validate",
+    "_device",
     "_math",
     "_model",
+    "_fk_fused",
     "_kinematics",
     "_shard",
     "analytic",

@@ -34,7 +34,7 @@ run() {  # run NAME COMMAND...: one experiment, its output kept, a time limit of
 }
 
 nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv
-python3 -c "from jaxkin._ik import fused as f; print('compute capability', f._capability())"
+python3 -c "from jaxkin import _device; print('compute capability', _device.capability())"
 for SECTION in "$@"; do
     case $SECTION in
     goal)  # the IK problem, with the peer in the same run (default: fused on a GPU)

@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _device
 from .._math.so3 import log_entries
 from .._model import unrolled
 from .._model.spatial import SpatialChain
@@ -357,24 +358,4 @@ def available(method, fixed_step, chain, kernel=None) -> bool:
     backend supports (compute capability 8.0, Ampere, or newer)."""
     if method != "lm" or fixed_step or not isinstance(chain, SpatialChain) or kernel == "xla":
         return False
-    if kernel == "fused":
-        return True
-    if jax.default_backend() != "gpu" or jax.device_count() != 1:
-        return False
-    return _capability() >= 8.0 and _triton()
-
-
-def _capability() -> float:
-    """The CUDA compute capability of the first device (0 where it has none: ROCm, CPU)."""
-    try:
-        return float(jax.devices()[0].compute_capability)
-    except (AttributeError, TypeError, ValueError):
-        return 0.0
-
-
-def _triton() -> bool:
-    try:
-        from jax.experimental.pallas import triton  # noqa: F401
-    except ImportError:  # pragma: no cover - a jax without Pallas' GPU backend
-        return False
-    return True
+    return kernel == "fused" or _device.fused_kernels()
