@@ -35,6 +35,11 @@ def fk(chain, q):
     homogeneous transforms in the base frame. Frame i < n sits at joint i+1 and moves
     with link i+1; frame n is the end effector. A tree (`jk.SpatialTree`): (..., F, 4, 4),
     one frame per tree joint then the k end effectors (``robot.frame_names``).
+
+    On one NVIDIA GPU (compute capability 8.0 or newer), a serial chain's `fk`,
+    `end_effector` and end-effector `jacobian` (analytic) run as one fused kernel that
+    reads q once and writes the result once; its derivatives are those of XLA's program,
+    which ``JAXKIN_FK_KERNEL=xla`` selects instead (read when a program is traced).
     """
     check_chain(chain)
     q = v.joint_config(chain, q)
