@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _device
+from .._fk_fused import tile
 from .._math.so3 import log_entries
 from .._model import unrolled
 from .._model.spatial import SpatialChain
@@ -261,6 +262,7 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     GPU thread per lane. Returns (q (B, n), iterations (B,)).
     """
     from jax.experimental import pallas as pl  # only where the kernel runs
+    from jax.experimental.pallas import triton as plgpu
 
     size, n = q0.shape
     dt = q0.dtype
@@ -280,36 +282,41 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     held = programs * turns  # blocks per launch
     launches = max(1, -(-need // held))
     pad = launches * held * per - size
-    # component-major within a block: each block's rows are contiguous and each row is one
-    # vector of the block's targets; with the launch's shapes and grid fixed, every batch
-    # size launches the same kernel (its Triton IR, grid and options: the key by which
-    # XLA keeps a compiled kernel)
+    # each block's targets are rows of one array: the target's entries and q0, side by
+    # side (`width`, a power of two), so a block is one load of a (per, width) tile, and
+    # the answers one store. Triton's pass that picks the memory layouts (Coalesce) takes
+    # time quadratic in the kernel's size for every load and store, so their count is
+    # the compile time's factor (measured with Triton 3.9 on the CPU: bench/README.md).
+    # With the launch's shapes and grid fixed, every batch size launches the same kernel
+    # (its Triton IR, grid and options: the key by which XLA keeps a compiled kernel).
     t = target.reshape(size, 3) if opts.kind == "position" else target[:, :3, :].reshape(size, 12)
     rows = t.shape[1]
+    width = 1 << (rows + n - 1).bit_length()
+    answers = 1 << n.bit_length()  # q, then the iterations, then zeros
 
-    def blocked(x):  # (size, width) -> (launches, held, width, per)
+    def blocked(x):  # (size, width) -> (launches, held, per, width)
         x = jnp.pad(x, ((0, pad), (0, 0)), mode="edge")
-        return x.reshape(launches, held, per, x.shape[1]).transpose(0, 1, 3, 2)
+        return x.reshape(launches, held, per, x.shape[1])
 
-    t, s, w = blocked(t.astype(dt)), blocked(q0), blocked(words[:, None])
+    x = jnp.concatenate([t.astype(dt), q0, jnp.zeros((size, width - rows - n), dt)], 1)
+    x, w = blocked(x), blocked(words[:, None])[..., 0]
     count = np.minimum(need - held * np.arange(launches), held).astype(np.int32)
     consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
     joints, kind, limits = chain.joints, opts.kind, opts.limits
 
-    def kernel(n_ref, c_ref, t_ref, s_ref, w_ref, q_ref, it_ref):
+    def kernel(n_ref, c_ref, x_ref, w_ref, out_ref):
         values = [c_ref[i] for i in range(consts.shape[0])]  # loaded once, not per block
         first = pl.program_id(0)
 
         def block(i, carry):
             b = first + i * programs
+            cols = [c[:, 0] for c in jax.lax.split(x_ref[b], (1,) * width, axis=1)]
             q, it = solve_targets(
-                values.__getitem__, joints, kind, limits, [t_ref[b, r, :] for r in range(rows)],
-                [s_ref[b, k, :] for k in range(n)], w_ref[b, 0, :], n_seeds, lanes,
-                progress=settings.progress, held_by=settings.held_by,
+                values.__getitem__, joints, kind, limits, cols[:rows], cols[rows : rows + n],
+                w_ref[b], n_seeds, lanes, progress=settings.progress, held_by=settings.held_by,
             )  # fmt: skip
-            for k in range(n):
-                q_ref[b, k, :] = q[k]
-            it_ref[b, 0, :] = it
+            zero = jnp.zeros_like(q[0])
+            out_ref[b] = tile(q + [it.astype(dt)] + [zero] * (answers - n - 1))
             return carry
 
         mine = (n_ref[0] - first + programs - 1) // programs  # this program's blocks
@@ -317,38 +324,30 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
 
     params = {}
     if not interpret:
-        from jax.experimental.pallas import triton as plt
-
         kernel_cache.install()  # one Triton compile for every batch size (jaxlib 0.10)
-        params["compiler_params"] = plt.CompilerParams(num_warps=settings.warps, num_stages=1)
+        params["compiler_params"] = plgpu.CompilerParams(num_warps=settings.warps, num_stages=1)
     whole = lambda shape: pl.BlockSpec(shape, lambda p: (0,) * len(shape))  # noqa: E731
     launch = pl.pallas_call(
         kernel,
         grid=(programs,),
-        in_specs=[whole((1,)), whole(consts.shape)] + [whole(x.shape[1:]) for x in (t, s, w)],
-        out_specs=[whole((held, n, per)), whole((held, 1, per))],
-        out_shape=[
-            jax.ShapeDtypeStruct((held, n, per), dt),
-            jax.ShapeDtypeStruct((held, 1, per), jnp.int32),
-        ],
+        in_specs=[whole((1,)), whole(consts.shape)] + [whole(a.shape[1:]) for a in (x, w)],
+        out_specs=whole((held, per, answers)),
+        out_shape=jax.ShapeDtypeStruct((held, per, answers), dt),
         interpret=interpret,
         **params,
     )
 
     def one(args):
-        count, t, s, w = args
-        return launch(count[None], consts, t, s, w)
+        count, x, w = args
+        return launch(count[None], consts, x, w)
 
-    parts = (count, t, s, w)
+    parts = (count, x, w)
     if launches == 1:
-        q, it = (x[None] for x in one(tuple(x[0] for x in parts)))
+        out = one(tuple(a[0] for a in parts))[None]
     else:
-        q, it = jax.lax.map(one, parts)
-
-    def unblocked(x):  # (launches, held, width, per) -> (size, width)
-        return x.transpose(0, 1, 3, 2).reshape(launches * held * per, -1)[:size]
-
-    return unblocked(q), unblocked(it)[:, 0]
+        out = jax.lax.map(one, parts)
+    out = out.reshape(launches * held * per, answers)[:size]
+    return out[:, :n], out[:, n].astype(jnp.int32)
 
 
 def available(method, fixed_step, chain, kernel=None) -> bool:
