@@ -282,38 +282,42 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     held = programs * turns  # blocks per launch
     launches = max(1, -(-need // held))
     pad = launches * held * per - size
-    # each block's targets are rows of one array: the target's entries and q0, side by
-    # side (`width`, a power of two), so a block is one load of a (per, width) tile, and
-    # the answers one store. Triton's pass that picks the memory layouts (Coalesce) takes
-    # time quadratic in the kernel's size for every load and store, so their count is
-    # the compile time's factor (measured with Triton 3.9 on the CPU: bench/README.md).
+    # each block's targets are rows of one array: the target's entries, q0 and the hash
+    # word (as its two 16-bit halves, exact in any float) side by side (`width`, a power of
+    # two), so a block is one load of a (per, width) tile, and the answers one store.
+    # Triton's pass that picks the memory layouts (Coalesce) takes time quadratic in the
+    # kernel's size for every load and store, so their count is the compile time's factor
+    # (bench/bench_triton.py, which compiles the kernel on a CPU).
     # With the launch's shapes and grid fixed, every batch size launches the same kernel
     # (its Triton IR, grid and options: the key by which XLA keeps a compiled kernel).
     t = target.reshape(size, 3) if opts.kind == "position" else target[:, :3, :].reshape(size, 12)
     rows = t.shape[1]
-    width = 1 << (rows + n - 1).bit_length()
+    width = 1 << (rows + n + 1).bit_length()
     answers = 1 << n.bit_length()  # q, then the iterations, then zeros
 
     def blocked(x):  # (size, width) -> (launches, held, per, width)
         x = jnp.pad(x, ((0, pad), (0, 0)), mode="edge")
         return x.reshape(launches, held, per, x.shape[1])
 
-    x = jnp.concatenate([t.astype(dt), q0, jnp.zeros((size, width - rows - n), dt)], 1)
-    x, w = blocked(x), blocked(words[:, None])[..., 0]
+    halves = jnp.stack([words >> 16, words & 0xFFFF], 1).astype(dt)
+    x = jnp.concatenate([t.astype(dt), q0, halves, jnp.zeros((size, width - rows - n - 2), dt)], 1)
+    x = blocked(x)
     count = np.minimum(need - held * np.arange(launches), held).astype(np.int32)
     consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
     joints, kind, limits = chain.joints, opts.kind, opts.limits
 
-    def kernel(n_ref, c_ref, x_ref, w_ref, out_ref):
+    def kernel(n_ref, c_ref, x_ref, out_ref):
         values = [c_ref[i] for i in range(consts.shape[0])]  # loaded once, not per block
         first = pl.program_id(0)
 
         def block(i, carry):
             b = first + i * programs
             cols = [c[:, 0] for c in jax.lax.split(x_ref[b], (1,) * width, axis=1)]
+            hi, lo = (c.astype(jnp.uint32) for c in cols[rows + n : rows + n + 2])
             q, it = solve_targets(
                 values.__getitem__, joints, kind, limits, cols[:rows], cols[rows : rows + n],
-                w_ref[b], n_seeds, lanes, progress=settings.progress, held_by=settings.held_by,
+                (hi << 16) | lo, n_seeds, lanes, progress=settings.progress,
+                held_by=settings.held_by,
             )  # fmt: skip
             zero = jnp.zeros_like(q[0])
             out_ref[b] = tile(q + [it.astype(dt)] + [zero] * (answers - n - 1))
@@ -330,7 +334,7 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     launch = pl.pallas_call(
         kernel,
         grid=(programs,),
-        in_specs=[whole((1,)), whole(consts.shape)] + [whole(a.shape[1:]) for a in (x, w)],
+        in_specs=[whole((1,)), whole(consts.shape), whole(x.shape[1:])],
         out_specs=whole((held, per, answers)),
         out_shape=jax.ShapeDtypeStruct((held, per, answers), dt),
         interpret=interpret,
@@ -338,10 +342,10 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     )
 
     def one(args):
-        count, x, w = args
-        return launch(count[None], consts, x, w)
+        count, x = args
+        return launch(count[None], consts, x)
 
-    parts = (count, x, w)
+    parts = (count, x)
     if launches == 1:
         out = one(tuple(a[0] for a in parts))[None]
     else:
