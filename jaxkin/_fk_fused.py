@@ -74,8 +74,9 @@ def _dtype(chain, q):
 
 
 #: what the kernel computes: every frame (`jk.fk`), the end effector's pose
-#: (`jk.end_effector`), or the end effector's geometric Jacobian (`jk.jacobian`)
-WHAT = ("frames", "ee", "jacobian")
+#: (`jk.end_effector`), the end effector's geometric Jacobian (`jk.jacobian`), or every
+#: frame's (`jk.jacobians`, analytic)
+WHAT = ("frames", "ee", "jacobian", "jacobians")
 
 
 @partial(jax.custom_jvp, nondiff_argnums=(2, 3))
@@ -114,6 +115,8 @@ def _own(chain, q, what):
         return chain._frames(q)
     if what == "ee":
         return chain._end_effector(q)
+    if what == "jacobians":
+        return chain._jacobians(q)
     return chain._ee_pose_jacobian(q)[1]
 
 
@@ -151,11 +154,21 @@ def entries(chain, c, q, what):
         xs, ys, ths = unrolled.planar_frames(c, joints, q)
         if what == "jacobian":
             return sum(unrolled.planar_jacobian(joints, xs, ys, ths), [])
+        if what == "jacobians":
+            jacs = [unrolled.planar_jacobian(joints, xs, ys, ths, i) for i in range(len(xs))]
+            return sum(sum(jacs, []), [])
         poses = list(zip(xs, ys, ths, strict=True))
         return list(poses[-1]) if what == "ee" else sum(map(list, poses), [])
-    joint_frames, ee, axes = unrolled.spatial_frames(c, joints, q, axes=what == "jacobian")
+    joint_frames, ee, axes = unrolled.spatial_frames(c, joints, q, axes=what.startswith("jac"))
     if what == "jacobian":
         return sum(unrolled.spatial_jacobian(joints, joint_frames, axes, ee[1]), [])
+    if what == "jacobians":  # frame i moves with the joints up to i; the end effector, all
+        points = [p for _, p in joint_frames] + [ee[1]]
+        jacs = [
+            unrolled.spatial_jacobian(joints, joint_frames, axes, p, i)
+            for i, p in enumerate(points)
+        ]
+        return sum(sum(jacs, []), [])
     out = []
     for rot, pos in [ee] if what == "ee" else joint_frames + [ee]:
         for i in range(3):
@@ -168,6 +181,8 @@ def _shape(chain, q, what):
     """The result's shape: (..., F, *pose), (..., *pose) or (..., task, n)."""
     if what == "jacobian":
         return q.shape[:-1] + (chain.task_dim, chain.dof)
+    if what == "jacobians":
+        return q.shape[:-1] + (chain.frame_count, chain.task_dim, chain.dof)
     return q.shape[:-1] + (() if what == "ee" else (chain.frame_count,)) + chain.pose_shape
 
 

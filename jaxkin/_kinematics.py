@@ -81,6 +81,8 @@ def _ee_jacobian(chain, q):
 @partial(jax.jit, static_argnames=("method", "eps"))
 def _jacobians(chain, q, method, eps):
     if method == "analytic":
+        if _fk_fused.applies(chain, q):
+            return _fk_fused.run(chain, q, "jacobians")
         return chain._jacobians(q)
     if method == "autodiff":
         return _jacobians_autodiff(chain, q)

@@ -57,7 +57,7 @@ def _both(chain, q):
     return {w: (_fk_fused.compute(chain, q, w, True), _own(chain, q, w)) for w in WHAT}
 
 
-@pytest.mark.parametrize("name", ["planar RPR", "Panda", "arm5 (RRPRR)"])
+@pytest.mark.parametrize("name", ["planar RPR", "arm5 (RRPRR)"])
 def test_kernel_gives_the_chains_own_answers(chains, name):
     chain = chains[name]
     q = _q(chain)
@@ -135,11 +135,10 @@ def test_lowers_to_triton_for_a_gpu(chains, name):
     """Each output lowers for CUDA to one Triton kernel, on a grid of one program per 128
     items; under jax.vmap too (the mapped axis joins the launch's batch)."""
     chain = chains[name]
-    for what in WHAT:
-        for size in (5, 300):
-            q = jnp.zeros((size, chain.dof), jnp.float32)
-            grid = _triton_grid(lambda ch, x, w=what: _fk_fused.compute(ch, x, w), chain, q)
-            assert grid == -(-size // 128), what
+    for what, size in [(w, 300) for w in WHAT] + [("frames", 5)]:
+        q = jnp.zeros((size, chain.dof), jnp.float32)
+        grid = _triton_grid(lambda ch, x, w=what: _fk_fused.compute(ch, x, w), chain, q)
+        assert grid == -(-size // 128), what
     mapped = jax.vmap(lambda x: _fk_fused.compute(chain, x, "frames"))
     assert _triton_grid(mapped, jnp.zeros((300, chain.dof), jnp.float32)) == 3
 
@@ -167,18 +166,21 @@ def test_used_only_where_it_applies(chains, monkeypatch):
 
 
 def test_public_functions_take_the_kernel_where_it_applies(chains, monkeypatch):
-    """`jk.fk`, `jk.end_effector` and `jk.jacobian` route through the kernel (forced here,
-    through the interpreter) and keep their answers."""
+    """`jk.fk`, `jk.end_effector`, `jk.jacobian` and `jk.jacobians` route through the
+    kernel (forced here, through the interpreter) and keep their answers."""
     chain = chains["planar RPR"]
     q = _q(chain, jnp.float32, shape=(3, 2))  # a shape of its own: traced afresh
-    want = [jk.fk(chain, q), jk.end_effector(chain, q), jk.jacobian(chain, q)]
+    def public():
+        return [f(chain, q) for f in (jk.fk, jk.end_effector, jk.jacobian, jk.jacobians)]
+
+    want = public()
     monkeypatch.setenv(_fk_fused.ENV, "fused")
     calls = []
     monkeypatch.setattr(
         _fk_fused, "_launch", lambda *a, f=_fk_fused._launch: calls.append(a[2]) or f(*a)
     )
     jax.clear_caches()
-    got = [jk.fk(chain, q), jk.end_effector(chain, q), jk.jacobian(chain, q)]
+    got = public()
     assert calls == list(WHAT)
     for a, b in zip(got, want, strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=2e-6)

@@ -84,11 +84,14 @@ def spatial_frames(c, joints, q, axes=False):
     return frames, compose(x, end), (z if axes else None)
 
 
-def spatial_jacobian(joints, frames, axes, point):
-    """The geometric Jacobian of a point moved by every joint: 6 rows (v, omega) of n
-    entries, from `spatial_frames`' frames and axes (z)."""
-    jac = [[None] * len(joints) for _ in range(6)]
+def spatial_jacobian(joints, frames, axes, point, moved_by=None):
+    """The geometric Jacobian of a point moved by the joints up to `moved_by` (default:
+    every joint): 6 rows (v, omega) of n entries (0.0 for the joints after), from
+    `spatial_frames`' frames and axes (z)."""
+    jac = [[0.0] * len(joints) for _ in range(6)]
     for k, (kind, z, (_, p)) in enumerate(zip(joints, axes, frames, strict=True)):
+        if moved_by is not None and k > moved_by:
+            continue
         if kind == "R":
             d = [point[i] - p[i] for i in range(3)]
             lin = [z[1] * d[2] - z[2] * d[1], z[2] * d[0] - z[0] * d[2], z[0] * d[1] - z[1] * d[0]]
@@ -131,13 +134,17 @@ def planar_frames(c, joints, q):
     return xs + [px], ys + [py], ths + [th]
 
 
-def planar_jacobian(joints, xs, ys, ths):
-    """The end effector's Jacobian from `planar_frames`: 3 rows (vx, vy, omega) of n
-    entries (an R joint: z x (p - p_j) and 1; a P joint: its frame's x axis and 0)."""
+def planar_jacobian(joints, xs, ys, ths, frame=-1):
+    """The Jacobian of a frame (default the end effector) from `planar_frames`: 3 rows
+    (vx, vy, omega) of n entries (an R joint: z x (p - p_j) and 1; a P joint: its frame's
+    x axis and 0; a joint after the frame: 0)."""
     rows = [[], [], []]
+    i = frame % len(xs)
     for j, kind in enumerate(joints):
-        if kind == "R":
-            col = (-(ys[-1] - ys[j]), xs[-1] - xs[j], 1.0)
+        if j > i:
+            col = (0.0, 0.0, 0.0)
+        elif kind == "R":
+            col = (-(ys[i] - ys[j]), xs[i] - xs[j], 1.0)
         else:
             col = (jnp.cos(ths[j]), jnp.sin(ths[j]), 0.0)
         for r in range(3):
