@@ -170,6 +170,7 @@ def test_public_functions_take_the_kernel_where_it_applies(chains, monkeypatch):
     kernel (forced here, through the interpreter) and keep their answers."""
     chain = chains["planar RPR"]
     q = _q(chain, jnp.float32, shape=(3, 2))  # a shape of its own: traced afresh
+
     def public():
         return [f(chain, q) for f in (jk.fk, jk.end_effector, jk.jacobian, jk.jacobians)]
 
