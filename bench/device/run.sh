@@ -59,6 +59,13 @@ for SECTION in "$@"; do
         fi
         run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         ;;
+    short19)  # issue 19's goals in the least device time: first calls at new batch sizes,
+        # steady rows, the persistent cache in a new process, fk at 1e7
+        run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
+            --runs 3 --cache-dir /tmp/jaxkin-cache
+        run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
+        run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
+        ;;
     lanes)  # the fused kernel's lanes per target: 8 against the default 32
         run lanes python3 device/compile.py --sizes 2000 --steady 2000,1e6 --lanes 8
         ;;
