@@ -262,7 +262,6 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     GPU thread per lane. Returns (q (B, n), iterations (B,)).
     """
     from jax.experimental import pallas as pl  # only where the kernel runs
-    from jax.experimental.pallas import triton as plgpu
 
     size, n = q0.shape
     dt = q0.dtype
@@ -285,9 +284,9 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     # each block's targets are rows of one array: the target's entries, q0 and the hash
     # word (as its two 16-bit halves, exact in any float) side by side (`width`, a power of
     # two), so a block is one load of a (per, width) tile, and the answers one store.
-    # Triton's pass that picks the memory layouts (Coalesce) takes time quadratic in the
-    # kernel's size for every load and store, so their count is the compile time's factor
-    # (bench/bench_triton.py, which compiles the kernel on a CPU).
+    # Triton's pass that picks the memory layouts (Coalesce) walks the whole kernel for
+    # every load and store, about half a second each at this kernel's size, so their count
+    # is the compile time's factor (28 before: bench/bench_triton.py, bench/README.md).
     # With the launch's shapes and grid fixed, every batch size launches the same kernel
     # (its Triton IR, grid and options: the key by which XLA keeps a compiled kernel).
     t = target.reshape(size, 3) if opts.kind == "position" else target[:, :3, :].reshape(size, 12)
@@ -328,6 +327,8 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
 
     params = {}
     if not interpret:
+        from jax.experimental.pallas import triton as plgpu
+
         kernel_cache.install()  # one Triton compile for every batch size (jaxlib 0.10)
         params["compiler_params"] = plgpu.CompilerParams(num_warps=settings.warps, num_stages=1)
     whole = lambda shape: pl.BlockSpec(shape, lambda p: (0,) * len(shape))  # noqa: E731
