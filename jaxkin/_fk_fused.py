@@ -1,18 +1,19 @@
-"""Forward kinematics as one fused GPU kernel (Pallas, Triton), for `jk.fk` and
-`jk.end_effector` on an NVIDIA GPU.
+"""Forward kinematics and Jacobians as one fused GPU kernel (Pallas, Triton): `jk.fk`,
+`jk.end_effector`, `jk.jacobian` and `jk.jacobians` (analytic) of a serial chain on an
+NVIDIA GPU.
 
 XLA's program for the chains' own kernels (`jaxkin._model.planar`, `jaxkin._model.spatial`)
 computes with the batch axis last and transposes at both ends, in several kernels that each
 read and write their intermediates: on an H100 at batch 1e7 it moved about a tenth of the
 card's memory bandwidth (bench/README.md, "On a GPU"). Here one kernel reads each item's
-joint values once and writes its frames once, in the result's own batch-first layout: a
+joint values once and writes its result once, in the result's own batch-first layout: a
 program holds `BLOCK` items, one GPU thread each, computes every frame in registers
 (`jaxkin._model.unrolled`), and stores an item's entries side by side as tiles of rows
 (power-of-two widths; Triton's layout conversion makes the stores coalesced).
 
 The kernel is never differentiated: a custom JVP gives the tangent of the chain's own
-kernel, so `jax.grad`, `jax.jacfwd` and friends of `jk.fk` see XLA's derivative (in the
-chain's geometry too). Under `jax.vmap`, Pallas adds a grid axis.
+kernel, so `jax.grad`, `jax.jacfwd` and friends see XLA's derivative (in the chain's
+geometry too). Under `jax.vmap` a mapped q joins the batch of one launch.
 """
 
 from __future__ import annotations
@@ -135,7 +136,7 @@ def chunks(width: int) -> list[int]:
 
 
 def tile(entries):
-    """2^k entries (each (BLOCK,)) -> the (BLOCK, 2^k) tile with entry j in column j.
+    """2^k entries (each (m,)) -> the (m, 2^k) tile with entry j in column j.
 
     Triton joins two tensors into a new last axis of 2 (`jnp.stack`, two at a time), so
     the tile is a tree of joins: entry j and j + 2^(k-1) first, then by the lower bits,
