@@ -283,25 +283,30 @@ def section_throughput(args):
         "jacobian (ee, analytic)": jk.jacobian,
     }
     # where the GPU kernel serves these (jaxkin._fk_fused), XLA's program beside it, and
-    # the kernel storing entry by entry (strided stores) instead of in tiles
+    # variants of the kernel: storing entry by entry (strided stores) instead of in tiles,
+    # and a spatial chain's joints unrolled instead of a loop
+    kernel = lambda arm, q: _fk_fused.run(arm, q, "frames")  # noqa: E731
     xla = {
         "fk (all frames), XLA": lambda arm, q: arm._frames(q),
         "end_effector, XLA": lambda arm, q: arm._end_effector(q),
         "jacobian (ee), XLA": lambda arm, q: arm._jacobians(q)[..., -1, :, :],
-        "fk (all frames), entry stores": lambda arm, q: _fk_fused.compute(arm, q, "frames"),
+        "fk (all frames), entry stores": kernel,
+        "fk (all frames), joints unrolled": kernel,
     }
+    variants = {"entry stores": {"TILE": 1}, "joints unrolled": {"LOOP": False}}
     rows = []
     for model, arm in models.items():
         fused = _fk_fused.applies(arm, jnp.zeros((1, arm.dof), jnp.float32))
         for fname, f in {**funcs, **(xla if fused else {})}.items():
             for batch in args.sizes:
                 q = jnp.asarray(random_q(arm, batch))
-                tile = _fk_fused.TILE
-                _fk_fused.TILE = 1 if fname.endswith("entry stores") else tile  # read when traced
+                changes = next((v for k, v in variants.items() if fname.endswith(k)), {})
+                kept = {k: getattr(_fk_fused, k) for k in changes}
+                vars(_fk_fused).update(changes)  # read when the kernel is traced
                 try:
                     t = time_jit(f, arm, q, runs=args.runs)
                 finally:
-                    _fk_fused.TILE = tile
+                    vars(_fk_fused).update(kept)
                 err = fk_error(arm, q[:1000]) if fname.startswith("fk") else None
                 # the least memory traffic a kernel can have: read q once, write the outputs
                 out = jax.eval_shape(f, arm, q)

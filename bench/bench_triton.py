@@ -101,8 +101,9 @@ def compile_all(folder: str, names: list[str], warps: int) -> None:
     target = GPUTarget("cuda", 90, 32)
     backend = make_backend(target)
     options = backend.parse_options({"num_warps": warps, "num_stages": 1})
-    print("| kernel | IR (chars) | tensor loads + stores | " + " | ".join(STAGES) + " | total |")
-    print("|---|---|---|" + "---|" * (len(STAGES) + 1))
+    head = "| kernel | IR (chars) | tensor loads + stores | " + " | ".join(STAGES)
+    print(head + " | total | registers, spilled bytes (ptxas -v) |")
+    print("|---|---|---|" + "---|" * (len(STAGES) + 2))
     for name in names:
         path = os.path.join(folder, name.replace(" ", "_") + ".ttir")
         context = ir.context()
@@ -115,7 +116,7 @@ def compile_all(folder: str, names: list[str], warps: int) -> None:
             target, options, backend.get_codegen_implementation(options),
             backend.get_module_map(), context,
         )  # fmt: skip
-        times, memory = [], "-"
+        times, memory, ptx = [], "-", ""
         for stage in STAGES:
             start = time.perf_counter()
             module = stages[stage](module, {})
@@ -123,9 +124,33 @@ def compile_all(folder: str, names: list[str], warps: int) -> None:
             if stage == "ttir":
                 lines = str(module).splitlines()
                 memory = sum(bool(re.search(r"tt\.(load|store) .*tensor<", x)) for x in lines)
-        cells = [f"{t:.1f} s" for t in times] + [f"**{sum(times):.1f} s**"]
+            if stage == "ptx":
+                ptx = module
+        cells = [f"{t:.1f} s" for t in times] + [f"**{sum(times):.1f} s**", _registers(ptx)]
         print(f"| {name} | {os.path.getsize(path)} | {memory} | " + " | ".join(cells) + " |")
         sys.stdout.flush()
+
+
+def _registers(ptx: str) -> str:
+    """ptxas' count of registers and spilled bytes for the kernel's PTX (the triton
+    package's ptxas, or its newer one where the PTX's version needs it)."""
+    import triton.backends.nvidia as nvidia
+
+    folder = os.path.join(os.path.dirname(nvidia.__file__), "bin")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "kernel.ptx")
+        with open(path, "w") as fh:
+            fh.write(ptx)
+        for name in ("ptxas", "ptxas-blackwell"):
+            out = subprocess.run(
+                [os.path.join(folder, name), "-arch=sm_90a", "-v", path, "-o", path + ".o"],
+                capture_output=True, text=True, check=False,
+            )  # fmt: skip
+            regs = re.search(r"Used (\d+) registers", out.stderr)
+            spill = re.search(r"(\d+) bytes spill stores", out.stderr)
+            if regs:
+                return f"{regs.group(1)}, {spill.group(1) if spill else '?'}"
+    return "-"
 
 
 def main() -> None:

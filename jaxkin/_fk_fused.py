@@ -34,6 +34,8 @@ from ._model.spatial import SpatialChain
 
 #: items per kernel program (one thread each) and the program's warps
 BLOCK, WARPS = 128, 4
+#: a spatial chain's frames by a loop over the joints (`_joint_loop`), not unrolled
+LOOP = True
 #: the widest tile stored at once (entries per item): a (BLOCK, 64) float32 tile passes
 #: through 32 KiB of shared memory on its way to coalesced stores
 TILE = 64
@@ -178,6 +180,67 @@ def entries(chain, c, q, what):
     return out
 
 
+def _store(o_ref, rows, valid, col, out):
+    """Store an item's entries `out` (each (BLOCK,)) from column `col` (an int, or an
+    int32 scalar whose divisibility Triton reads), as tiles of `chunks`."""
+    from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as plgpu
+
+    done = 0
+    for k in chunks(len(out)):
+        at = jnp.int32(col) + done if isinstance(col, int) else col + done
+        if k == 1:
+            plgpu.store(o_ref.at[rows, at], out[done], mask=valid)
+        else:
+            mask = jnp.broadcast_to(valid[:, None], (BLOCK, k))
+            plgpu.store(o_ref.at[rows, pl.ds(at, k)], tile(out[done : done + k]), mask=mask)
+        done += k
+
+
+def _joint_loop(chain, dt, c_ref, q_ref, o_ref, rows, valid, every_frame):
+    """A spatial chain's frames as a loop over its joints (`jaxkin._model.spatial`'s
+    recursion): each step loads one joint's constants and joint value and, with
+    `every_frame`, stores that joint's frame, so the registers hold one joint's constants
+    at a time (unrolled, ptxas loads all of a Panda's ~250 up front: 254 registers, two
+    programs per SM). The rotation is ``c1 + c0 cos t + c2 sin t`` and the shift
+    ``A_pos + w t`` for hinges and slides alike (c0 = c2 = 0 for a slide, w = 0 for a
+    hinge), as in the chain's own kernel."""
+    from jax.experimental.pallas import triton as plgpu
+
+    def entries_of(x):  # [R | p] rows, then (0, 0, 0, 1)
+        (rot, pos), zero = x, jnp.zeros((BLOCK,), dt)
+        out = sum((rot[i] + [pos[i]] for i in range(3)), [])
+        return [jnp.broadcast_to(e, (BLOCK,)) for e in out] + [zero, zero, zero, zero + 1.0]
+
+    def step(k, flat):
+        x = ([list(flat[0:3]), list(flat[3:6]), list(flat[6:9])], list(flat[9:12]))
+        base = k * unrolled.PER_JOINT
+
+        def c(i):
+            return c_ref[base + i]
+
+        theta = plgpu.load(q_ref.at[rows, k], mask=valid, other=0.0) - c(unrolled.REF)
+        sin, cos = jnp.sin(theta), jnp.cos(theta)
+        tab = unrolled.TABLE
+        rot = [[c(tab + 3 * i + j) + c(tab + 9 + 3 * i + j) * cos + c(tab + 18 + 3 * i + j) * sin
+                for j in range(3)] for i in range(3)]  # fmt: skip
+        shift = [c(unrolled.POS + i) + c(unrolled.W + i) * theta for i in range(3)]
+        x = unrolled.compose(x, (rot, shift))
+        if every_frame:
+            _store(o_ref, rows, valid, 16 * k, entries_of(x))
+        return tuple(x[0][0] + x[0][1] + x[0][2] + x[1])
+
+    one, zero = jnp.ones((BLOCK,), dt), jnp.zeros((BLOCK,), dt)
+    eye = (one, zero, zero, zero, one, zero, zero, zero, one, zero, zero, zero)
+    flat = jax.lax.fori_loop(jnp.int32(0), jnp.int32(chain.dof), step, eye)  # int32 under x64
+    x = ([list(flat[0:3]), list(flat[3:6]), list(flat[6:9])], list(flat[9:12]))
+    end0 = chain.dof * unrolled.PER_JOINT
+    end = ([[c_ref[end0 + 3 * i + j] for j in range(3)] for i in range(3)],
+           [c_ref[end0 + 9 + i] for i in range(3)])  # fmt: skip
+    ee = entries_of(unrolled.compose(x, end))
+    _store(o_ref, rows, valid, 16 * chain.dof if every_frame else 0, ee)
+
+
 def _shape(chain, q, what):
     """The result's shape: (..., F, *pose), (..., *pose) or (..., task, n)."""
     if what == "jacobian":
@@ -202,26 +265,18 @@ def _launch(chain, q, what, interpret):
         return jnp.zeros(shape, dt)
 
     def kernel(c_ref, q_ref, o_ref):
-        values = [c_ref[i] for i in range(consts.shape[0])]
         start = pl.program_id(0) * BLOCK
         valid = start + jnp.arange(BLOCK, dtype=jnp.int32) < size
         rows = pl.ds(start, BLOCK)
+        if not planar and what in ("frames", "ee") and LOOP:
+            return _joint_loop(chain, dt, c_ref, q_ref, o_ref, rows, valid, what == "frames")
+        values = [c_ref[i] for i in range(consts.shape[0])]
         qs = [
             plgpu.load(q_ref.at[rows, jnp.int32(j)], mask=valid, other=0.0)
             for j in range(chain.dof)
         ]
         out = entries(chain, values.__getitem__, qs, what)
-        out = [jnp.broadcast_to(jnp.asarray(e, dt), (BLOCK,)) for e in out]
-        col = 0
-        for k in chunks(width):
-            if k == 1:
-                plgpu.store(o_ref.at[rows, jnp.int32(col)], out[col], mask=valid)
-            else:
-                mask = jnp.broadcast_to(valid[:, None], (BLOCK, k))
-                plgpu.store(
-                    o_ref.at[rows, pl.ds(jnp.int32(col), k)], tile(out[col : col + k]), mask=mask
-                )
-            col += k
+        _store(o_ref, rows, valid, 0, [jnp.broadcast_to(jnp.asarray(e, dt), (BLOCK,)) for e in out])
 
     params = {}
     if not interpret:
