@@ -66,6 +66,10 @@ for SECTION in "$@"; do
         run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
         ;;
+    tiny19)  # the least of short19, for a call of under four minutes
+        run compile python3 device/compile.py --sizes 2000,2001 --steady 2000 --runs 3
+        run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
+        ;;
     lanes)  # the fused kernel's lanes per target: 8 against the default 32
         run lanes python3 device/compile.py --sizes 2000 --steady 2000,1e6 --lanes 8
         ;;
