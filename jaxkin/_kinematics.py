@@ -37,9 +37,10 @@ def fk(chain, q):
     one frame per tree joint then the k end effectors (``robot.frame_names``).
 
     On one NVIDIA GPU (compute capability 8.0 or newer), a serial chain's `fk`,
-    `end_effector` and end-effector `jacobian` (analytic) run as one fused kernel that
-    reads q once and writes the result once; its derivatives are those of XLA's program,
-    which ``JAXKIN_FK_KERNEL=xla`` selects instead (read when a program is traced).
+    `end_effector`, `jacobian` and `jacobians` (analytic) each run as one fused kernel
+    that reads q once and writes the result once; their derivatives are those of XLA's
+    program, which ``JAXKIN_FK_KERNEL=xla`` selects instead (read when a program is
+    traced).
     """
     check_chain(chain)
     q = v.joint_config(chain, q)
@@ -58,7 +59,7 @@ def end_effector(chain, q):
 # and dtype, then cached. Op by op, every eager call re-traced and re-compiled the spatial
 # kernel's `lax.scan` (its body is a fresh closure each time) and dispatched dozens of ops.
 # Under an outer `jit` these inline. On a GPU, a serial chain's fk, end effector and
-# end-effector Jacobian are one fused kernel (`jaxkin._fk_fused`).
+# analytic Jacobians are one fused kernel each (`jaxkin._fk_fused`).
 @jax.jit
 def _frames(chain, q):
     if _fk_fused.applies(chain, q):
