@@ -5,6 +5,7 @@ dtype of floating inputs.
 """
 
 import jax
+import pytest
 
 jax.config.update("jax_enable_x64", True)
 
@@ -35,3 +36,16 @@ def pytest_collection_finish(session):
         if _starts_early(item) and item.module not in started:
             started.add(item.module)
             item.module.start_early()
+
+
+@pytest.fixture
+def cuda_lowering(monkeypatch):
+    """Lowering a Pallas kernel for CUDA on a machine without a GPU (`jax.export` with
+    platforms=["cuda"]): from jax 0.11, Pallas asks the default device which GPU it is
+    (`gpu_info.get_gpu_info`); here the answer is an H100's. jax 0.10 asks nothing."""
+    try:
+        from jax._src.pallas.triton import gpu_info
+    except ImportError:
+        return
+    h100 = gpu_info.get_gpu_info_from_version(gpu_info.GpuVersion.H100)
+    monkeypatch.setattr(gpu_info, "get_gpu_info", lambda: h100)

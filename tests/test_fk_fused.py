@@ -131,7 +131,7 @@ def _triton_grid(f, *args):
 
 
 @pytest.mark.parametrize("name", ["planar RPR", "Panda"])
-def test_lowers_to_triton_for_a_gpu(chains, name):
+def test_lowers_to_triton_for_a_gpu(chains, name, cuda_lowering):
     """Each output lowers for CUDA to one Triton kernel, on a grid of one program per 128
     items; under jax.vmap too (the mapped axis joins the launch's batch)."""
     chain = chains[name]

@@ -343,7 +343,7 @@ def within(chain, q):
 @pytest.mark.parametrize(
     "kind, dtype", [("pose", jnp.float32), ("position", jnp.float32), ("pose", jnp.float64)]
 )
-def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype):
+def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype, cuda_lowering):
     """The kernel lowers for CUDA (Pallas' Triton lowering runs on any machine) to one
     launch of the same kernel at every batch size: the same Triton IR, grid and options
     (the key by which XLA keeps a compiled kernel), also where a batch takes several

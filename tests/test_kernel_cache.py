@@ -19,6 +19,8 @@ from jaxkin._ik.config import Settings
 @pytest.fixture
 def counted(monkeypatch):
     """A stand-in for the GPU compile that counts its calls (CPU here has none)."""
+    if not hasattr(triton, "compile"):
+        pytest.skip("jaxlib >= 0.11: XLA compiles Pallas' kernels, there is no memo to test")
     calls = []
 
     def fake(platform, module, arch_name, *, num_warps, num_ctas, num_stages):
