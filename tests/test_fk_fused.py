@@ -34,8 +34,10 @@ def chains():
         "planar RPR": jk.planar(
             [1.0, 0.7, 0.4], "RPR", offsets=[0.1, 0.2, -0.3], base=(0.1, 0.2, 0.3)
         ),
-        "Panda": jk.load(PANDA, ee="panda_link8"),  # 8 frames of 16 entries: two tiles of 64
-        "arm5 (RRPRR)": jk.load(ARM5, ee="tool"),  # 6 frames: tiles of 64 and 32
+        "Panda": jk.load(PANDA, ee="panda_link8"),  # the benchmarks' arm: its CUDA lowering
+        # hinges and a slide through the joint loop; every frame's Jacobians unrolled, 180
+        # entries stored as tiles of 64, 64, 32, 16 and 4
+        "arm5 (RRPRR)": jk.load(ARM5, ee="tool"),
     }
 
 
