@@ -51,13 +51,10 @@ def dump(folder: str) -> list[str]:
         return result
 
     registration.lowering.lower_jaxpr_to_triton_module = capture
-    try:  # from jax 0.11 Pallas asks the device which GPU it is: answer an H100's
-        from jax._src.pallas.triton import gpu_info
-
-        h100 = gpu_info.get_gpu_info_from_version(gpu_info.GpuVersion.H100)
-        gpu_info.get_gpu_info = lambda: h100
-    except ImportError:  # jax 0.10 asks nothing
-        pass
+    lib = getattr(registration, "gpu_info_lib", None)  # jax 0.10 asks nothing
+    if lib is not None:  # from jax 0.11 Pallas asks the device which GPU it is: an H100
+        h100 = lib.get_gpu_info_from_version(lib.GpuVersion.H100)
+        lib.get_gpu_info = lambda: h100
     panda = jk.load(panda_urdf(), ee="panda_link8")
     f32 = jnp.float32
 

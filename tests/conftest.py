@@ -43,9 +43,9 @@ def cuda_lowering(monkeypatch):
     """Lowering a Pallas kernel for CUDA on a machine without a GPU (`jax.export` with
     platforms=["cuda"]): from jax 0.11, Pallas asks the default device which GPU it is
     (`gpu_info.get_gpu_info`); here the answer is an H100's. jax 0.10 asks nothing."""
-    try:
-        from jax._src.pallas.triton import gpu_info
-    except ImportError:
-        return
-    h100 = gpu_info.get_gpu_info_from_version(gpu_info.GpuVersion.H100)
-    monkeypatch.setattr(gpu_info, "get_gpu_info", lambda: h100)
+    from jax._src.pallas.triton import pallas_call_registration as registration
+
+    lib = getattr(registration, "gpu_info_lib", None)  # where it lives moves by version
+    if lib is not None:
+        h100 = lib.get_gpu_info_from_version(lib.GpuVersion.H100)
+        monkeypatch.setattr(lib, "get_gpu_info", lambda: h100)
