@@ -353,12 +353,14 @@ def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype, cuda_lowering):
         tol = dtype(1e-3)
         return _ik_fused.solve(opts, chain, target, q0, words, tol, tol, jnp.int32(20))
 
-    launches = []
-    cases = [(5, 2048), (300, 2048)]
+    launches, exported = [], []
+    cases = [(5, 2048, True), (300, 2048, True)]
     if kind == "pose" and dtype == jnp.float32:  # several launches: one case is enough
-        cases += [(5, 4), (300, 4)]
-    for size, programs in cases:
-        chosen = Settings(plan="accelerator", kernel="fused", programs=programs, turns=1)
+        cases += [(5, 4, True), (300, 4, True), (5, 2048, False)]  # and constants at use
+    for size, programs, hoist in cases:
+        chosen = Settings(
+            plan="accelerator", kernel="fused", programs=programs, turns=1, hoist=hoist
+        )
         opts = Options("lm", kind, 3, True, False, chosen)
         shape = (size, 4, 4) if kind == "pose" else (size, 3)
         exp = jax.export.export(
@@ -368,6 +370,7 @@ def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype, cuda_lowering):
         )(arm5, jnp.zeros(shape, dtype), jnp.zeros((size, arm5.dof), dtype),
           jnp.zeros(size, jnp.uint32))  # fmt: skip
         module = exp.mlir_module()
+        exported.append(module)
         assert module.count("__gpu$xla.gpu.triton") == 1
         call = next(line for line in module.splitlines() if "@__gpu$xla.gpu.triton(" in line)
         fields = ("grid_x", "grid_y", "grid_z", "num_warps", "num_stages", "name")
@@ -376,7 +379,8 @@ def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype, cuda_lowering):
     assert launches[0] == launches[1] and launches[0][0]["grid_x"] == "2048 : i32"
     if len(launches) > 2:
         assert launches[2] == launches[3] and launches[2][0]["grid_x"] == "4 : i32"
-        assert "stablehlo.while" in module  # 300 targets in 3 launches: a loop of them
+        assert "stablehlo.while" in exported[3]  # 300 targets in 3 launches: a loop of them
+        assert launches[4][1] != launches[0][1]  # constants loaded where used: another kernel
 
 
 def test_used_only_where_it_applies(arm5, monkeypatch):
@@ -464,6 +468,7 @@ def test_lanes_per_target():
     for bad in (3, 0, True):
         with pytest.raises(jk.JaxkinError, match="lanes"):
             Settings(lanes=bad)
-    for name, bad in (("programs", 0), ("turns", True), ("turns", 1.5), ("kernel_file", 1)):
+    bad_values = (("programs", 0), ("turns", True), ("turns", 1.5), ("kernel_file", 1))
+    for name, bad in bad_values + (("hoist", "no"),):
         with pytest.raises(jk.JaxkinError, match=f"^{name}: expected"):
             Settings(**{name: bad})

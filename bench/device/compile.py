@@ -95,6 +95,10 @@ def main() -> None:
     parser.add_argument("--steady", default="", help="batches of steady-time rows")
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--lanes", default="", help="steady rows again with these lanes")
+    parser.add_argument(
+        "--no-hoist", action="store_true",
+        help="steady rows again with the constants loaded where used (Settings.hoist)",
+    )  # fmt: skip
     parser.add_argument("--cache-dir", default="", help="the persistent compilation cache")
     parser.add_argument(
         "--no-kernel-file", action="store_true", help="XLA's kernel file off (Settings)"
@@ -141,8 +145,10 @@ def run(args) -> None:
             f"| {tri:.2f} s | {spent['xla']:.2f} s | {ir} | {100 * ok:.2f} % |",
             flush=True,
         )
-    for lanes in [None] + [int(x) for x in args.lanes.split(",") if x]:
-        with settings(**({} if lanes is None else {"lanes": lanes})) as chosen:
+    variants = [{}] + [{"lanes": int(x)} for x in args.lanes.split(",") if x]
+    variants += [{"hoist": False}] if args.no_hoist else []
+    for changes in variants:
+        with settings(**changes) as chosen:
             for size in steady:
                 steady_row(chain, targets[:size], q0[:size], ref, limits, args.runs, chosen)
 
@@ -161,7 +167,8 @@ def steady_row(chain, targets, q0, ref, limits, runs, chosen):
     ok = judged(ref, limits, targets, np.asarray(res.q))
     status = np.bincount(np.asarray(res.status), minlength=5)
     print(
-        f"steady, batch {len(targets)}, lanes {getattr(chosen, 'lanes', None)}: "
+        f"steady, batch {len(targets)}, lanes {getattr(chosen, 'lanes', None)}, "
+        f"hoist {getattr(chosen, 'hoist', None)}: "
         f"best {min(times) * 1e3:.3f} ms, "
         f"median {np.median(times) * 1e3:.3f} ms (first call {first:.2f} s); success "
         f"{100 * ok:.2f} % (judged), res.success {100 * np.mean(np.asarray(res.success)):.2f} %, "

@@ -59,6 +59,10 @@ class Settings:
         kernel_file: keep the fused kernel's compile in XLA's kernel file
             (`jaxkin._ik.kernel_cache.xla_options`), so that a new batch size or process
             does not compile it again; False: XLA compiles it with every program.
+        hoist: the fused kernel loads the chain's constants once, before its loop, and
+            holds them in registers (ptxas then spills ~700 bytes a thread for the
+            Panda); False: it loads each where it is used (no spills; more loads, all
+            hits in the cache). Not yet measured on a GPU (bench/README.md, run 4).
         progress: LM gives up an attempt whose cost stops falling fast
             (`jaxkin._ik.lm.slow`) and, where no seed converges, polishes the best one to
             the end; False: every attempt runs to its end (`lm.stalled` or max_iters).
@@ -75,13 +79,14 @@ class Settings:
     turns: int = 8
     progress: bool = True
     kernel_file: bool = True
+    hoist: bool = True
 
     def __post_init__(self):
         for name, allowed in (("plan", PLANS), ("held_by", HELD_BY), ("kernel", KERNELS)):
             value = getattr(self, name)
             if value is not None and value not in allowed:
                 raise JaxkinError(f"{name}: expected one of {allowed} or None, got {value!r}")
-        for name in ("progress", "kernel_file"):
+        for name in ("progress", "kernel_file", "hoist"):
             if not isinstance(getattr(self, name), bool):
                 raise JaxkinError(f"{name}: expected True or False, got {getattr(self, name)!r}")
         for name in ("wide", "block", "warps", "lanes", "programs", "turns"):

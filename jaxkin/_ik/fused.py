@@ -306,7 +306,10 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     joints, kind, limits = chain.joints, opts.kind, opts.limits
 
     def kernel(n_ref, c_ref, x_ref, out_ref):
-        values = [c_ref[i] for i in range(consts.shape[0])]  # loaded once, not per block
+        if settings.hoist:  # loaded once, not per block (held in registers)
+            const = [c_ref[i] for i in range(consts.shape[0])].__getitem__
+        else:  # loaded where used
+            const = c_ref.__getitem__
         first = pl.program_id(0)
 
         def block(i, carry):
@@ -314,7 +317,7 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
             cols = [c[:, 0] for c in jax.lax.split(x_ref[b], (1,) * width, axis=1)]
             hi, lo = (c.astype(jnp.uint32) for c in cols[rows + n : rows + n + 2])
             q, it = solve_targets(
-                values.__getitem__, joints, kind, limits, cols[:rows], cols[rows : rows + n],
+                const, joints, kind, limits, cols[:rows], cols[rows : rows + n],
                 (hi << 16) | lo, n_seeds, lanes, progress=settings.progress,
                 held_by=settings.held_by,
             )  # fmt: skip
