@@ -187,7 +187,6 @@ def jacobian(chain, q, *, frame=None, method="analytic", eps=None):
         return jacobians(chain, q, method=method, eps=eps)[..., chain.frame_count - k :, :, :]
     i = v.frame_index(chain, -1 if frame is None else frame)
     if method == "analytic" and i == chain.frame_count - 1:
-        check_chain(chain)
         q = v.joint_config(chain, q)
         _check_eps(eps)
         if _fk_fused.applies(chain, q):  # the end effector's alone, by the GPU kernel

@@ -49,14 +49,10 @@ def _q(chain, dtype=jnp.float64, shape=SHAPE, seed=0):
     return jnp.asarray(q, dtype)
 
 
-def _own(chain, q, what):
-    return _fk_fused._own(chain, q, what)
-
-
 @jax.jit
 def _both(chain, q):
     """Every output of the interpreted kernel and of the chain's kernels, in one program."""
-    return {w: (_fk_fused.compute(chain, q, w, True), _own(chain, q, w)) for w in WHAT}
+    return {w: (_fk_fused.compute(chain, q, w, True), _fk_fused._own(chain, q, w)) for w in WHAT}
 
 
 @pytest.mark.parametrize("name", ["planar RPR", "arm5 (RRPRR)"])

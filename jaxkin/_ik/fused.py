@@ -39,14 +39,12 @@ from .._model.spatial import SpatialChain
 from . import kernel_cache, lm
 from .seeds import pcg, seed_box
 
-#: after the chain (`jaxkin._model.unrolled.spatial_constants`): the tolerances (position,
-#: rotation) and max_iters (as a float), then the box that seeds are drawn from
-#: (`jaxkin._ik.seeds.seed_box`: n lower bounds, n upper bounds)
-_LO, _HI, _PER_JOINT, _END = unrolled.LO, unrolled.HI, unrolled.PER_JOINT, unrolled.END
-
 
 def constants(chain, dt, tol_pos, tol_rot, max_iters):
-    """The chain and the solver's scalars as one (C,) vector of dtype `dt`."""
+    """The chain and the solver's scalars as one (C,) vector of dtype `dt`: the chain
+    (`jaxkin._model.unrolled.spatial_constants`), the tolerances (position, rotation) and
+    max_iters (as a float), then the box that seeds are drawn from
+    (`jaxkin._ik.seeds.seed_box`: n lower bounds, n upper bounds)."""
     scalars = jnp.stack([tol_pos, tol_rot, max_iters]).astype(dt)
     box = jnp.concatenate(seed_box(chain)).astype(dt)
     return jnp.concatenate([unrolled.spatial_constants(chain, dt), scalars, box])
@@ -82,7 +80,7 @@ def draw_seed(c, n, words, k):
     """The n entries of seed `k` (per lane; >= 1) from the targets' `words`, as
     `jaxkin._ik.seeds.draw` draws them: uniform in the seed box (`constants`)."""
     dt = jnp.result_type(c(0))
-    box = n * _PER_JOINT + _END + 3
+    box = n * unrolled.PER_JOINT + unrolled.END + 3
     out = []
     for j in range(n):
         lo, hi = c(box + j), c(box + n + j)
@@ -110,9 +108,9 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
     n = len(joints)
     dt = jnp.result_type(q0[0])
     eps = float(jnp.finfo(dt).eps)
-    lo = [c(k * _PER_JOINT + _LO) for k in range(n)]
-    hi = [c(k * _PER_JOINT + _HI) for k in range(n)]
-    end = n * _PER_JOINT + _END
+    lo = [c(k * unrolled.PER_JOINT + unrolled.LO) for k in range(n)]
+    hi = [c(k * unrolled.PER_JOINT + unrolled.HI) for k in range(n)]
+    end = n * unrolled.PER_JOINT + unrolled.END
     tol_pos, tol_rot, max_iters = c(end), c(end + 1), c(end + 2).astype(jnp.int32)
     npos = 3
     # every per-lane value is a (T, lanes) array: a target's lanes are one row
