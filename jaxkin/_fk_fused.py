@@ -54,11 +54,9 @@ def applies(chain, q) -> bool:
     choice = os.environ.get(ENV, "")
     if choice not in ("", "fused", "xla"):
         raise JaxkinError(f"{ENV}: expected 'fused' or 'xla' (or unset), got {choice!r}")
-    if choice == "xla" or not _chain_fits(chain):
-        return False
-    if _dtype(chain, q) not in (jnp.float32, jnp.float64):
-        return False
-    return choice == "fused" or _device.fused_kernels()
+    if choice == "xla" or (choice != "fused" and not _device.fused_kernels()):
+        return False  # the device first: the cheapest test, and the CPU's answer
+    return _chain_fits(chain) and _dtype(chain, q) in (jnp.float32, jnp.float64)
 
 
 def run(chain, q, what):

@@ -191,6 +191,7 @@ def jacobian(chain, q, *, frame=None, method="analytic", eps=None):
         _check_eps(eps)
         if _fk_fused.applies(chain, q):  # the end effector's alone, by the GPU kernel
             return _ee_jacobian(chain, q)
+        return _jacobians(chain, q, method, None)[..., i, :, :]  # checked above
     return jacobians(chain, q, method=method, eps=eps)[..., i, :, :]
 
 
