@@ -287,11 +287,15 @@ def test_not_converged_is_finite_and_non_finite_is_zero(cases_2r, loop_2r):
 def test_vmap_of_grad_equals_loop(cases_2r, loop_2r):
     stacked = [jnp.stack(x) for x in zip(*cases_2r, strict=True)]
     batched = jax.jit(jax.vmap(jax.jacrev(solve_2r, (0, 1, 2))))(*stacked)
+    eps = np.finfo(np.float64).eps
     for i, want in enumerate(loop_2r):
-        # case 3 is out of reach: its least-squares derivative is damped by only
+        # cases 2 and 3 stop short of the target, at a least-squares point: the residual is
+        # flat there to first order, so q* is fixed only to ~sqrt(eps), and two programs
+        # that round their iterations otherwise (jax 0.12's XLA: q1 of case 2 moves by
+        # 2e-10) stop at points that far apart. Case 3's derivative is damped by only
         # sqrt(eps) |A|^2 (jk.ik's docstring), so it magnifies a one-ulp difference in the
-        # stalled q* (XLA may round a batched program's last bit otherwise) by ~1/sqrt(eps)
-        tol = 1e-12 if i != 3 else 1e-12 / np.sqrt(np.finfo(np.float64).eps)
+        # stalled q* by ~1/sqrt(eps)
+        tol = {2: np.sqrt(eps), 3: 1e-12 / np.sqrt(eps)}.get(i, 1e-12)
         for got, ref in zip(batched, want, strict=True):
             np.testing.assert_allclose(got[i], ref, rtol=tol, atol=tol)
     q_batched = jax.jit(jax.vmap(solve_2r))(*stacked)
