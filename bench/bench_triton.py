@@ -1,6 +1,7 @@
 """Triton's compile of jaxkin's GPU kernels, measured on any machine (no GPU needed).
 
     python bench/bench_triton.py --triton-python /tmp/tvenv/bin/python
+    python bench/bench_triton.py --triton-python /tmp/tvenv/bin/python --dtype float64
 
 Lowers each kernel as JAX does for CUDA (Pallas' Triton IR, captured from the lowering)
 and compiles it for an sm_90 GPU (H100) with the `triton` package, which carries its own
@@ -28,9 +29,11 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 STAGES = ("ttir", "ttgir", "llir", "ptx", "cubin")
 
 
-def dump(folder: str) -> list[str]:
+def dump(folder: str, dtype: str) -> list[str]:
     """Lower each kernel for CUDA, writing its Triton IR to `folder`; returns the names."""
     import jax
+
+    jax.config.update("jax_enable_x64", dtype == "float64")
     import jax.numpy as jnp
     from jax._src.pallas.triton import pallas_call_registration as registration
 
@@ -56,23 +59,23 @@ def dump(folder: str) -> list[str]:
         h100 = lib.get_gpu_info_from_version(lib.GpuVersion.H100)
         lib.get_gpu_info = lambda: h100
     panda = jk.load(panda_urdf(), ee="panda_link8")
-    f32 = jnp.float32
+    dt = jnp.dtype(dtype)
 
     def ik(kind):
         opts = Options("lm", kind, 32, True, False, Settings(plan="accelerator", kernel="fused"))
 
         def solve(chain, target, q0, words):
-            tol = f32(1e-3)
+            tol = dt.type(1e-3)
             return fused.solve(opts, chain, target, q0, words, tol, tol, jnp.int32(20))
 
         shape = (2000, 4, 4) if kind == "pose" else (2000, 3)
-        args = (jnp.zeros(shape, f32), jnp.zeros((2000, 7), f32), jnp.zeros(2000, jnp.uint32))
+        args = (jnp.zeros(shape, dt), jnp.zeros((2000, 7), dt), jnp.zeros(2000, jnp.uint32))
         return solve, (panda, *args)
 
     def fk(chain, what):
         from jaxkin import _fk_fused
 
-        q = jnp.zeros((1000, chain.dof), f32)
+        q = jnp.zeros((1000, chain.dof), dt)
         return (lambda c, x: _fk_fused.compute(c, x, what)), (chain, q)
 
     kernels = {"ik Panda pose": ik("pose"), "ik Panda position": ik("position")}
@@ -86,7 +89,8 @@ def dump(folder: str) -> list[str]:
         captured.clear()
         start = time.perf_counter()
         jax.jit(f).trace(*args).lower(lowering_platforms=("cuda",))
-        print(f"{name}: traced and lowered in {time.perf_counter() - start:.2f} s", flush=True)
+        spent = time.perf_counter() - start
+        print(f"{name} ({dtype}): traced and lowered in {spent:.2f} s", flush=True)
         with open(os.path.join(folder, name.replace(" ", "_") + ".ttir"), "w") as fh:
             fh.write(captured[-1])
     return list(kernels)
@@ -161,6 +165,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--triton-python", help="a python with the triton package")
     parser.add_argument("--warps", type=int, default=4)
+    parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     parser.add_argument("--compile", metavar="DIR", help=argparse.SUPPRESS)  # the child's
     parser.add_argument("--names", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -170,7 +175,7 @@ def main() -> None:
     if not args.triton_python:
         parser.error("--triton-python: a python with the triton package is needed")
     with tempfile.TemporaryDirectory() as folder:
-        names = dump(folder)
+        names = dump(folder, args.dtype)
         child = [args.triton_python, __file__, "--compile", folder, "--names", ",".join(names)]
         result = subprocess.run(
             child + ["--warps", str(args.warps)], capture_output=True, text=True, check=False
