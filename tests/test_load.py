@@ -299,6 +299,18 @@ def test_locked_urdf_joints_load_and_reversed_limits_are_refused():
     np.testing.assert_array_equal(limits, [[-1, 1], [-0.5, 0.5], [-2, 2]])
 
 
+def test_locked_urdf_joint_leaves_no_mujoco_log(tmp_path, monkeypatch):
+    # MuJoCo >= 4 warns of equal limits and writes MUJOCO_LOG.TXT into the working
+    # directory; load hands it the locked joint without its bounds (unlimited as before)
+    monkeypatch.chdir(tmp_path)
+    locked = jk.load(_urdf(0.5, 0.5), ee="l3")
+    assert list(tmp_path.iterdir()) == []
+    np.testing.assert_array_equal(np.asarray(locked.limits)[1], [0.5, 0.5])
+    model = compile_model(_urdf(0.5, 0.5))
+    assert model.jnt_limited.tolist() == [1, 0, 1]
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_base_not_an_ancestor_of_ee():
     with pytest.raises(jk.JaxkinError, match=r"^base: body 'side' is not an ancestor") as err:
         jk.load(ARM6, ee="tool", base="side")

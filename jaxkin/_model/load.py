@@ -28,8 +28,15 @@ def prepare_urdf(root: ET.Element) -> str:
     Fixed links stay bodies of their own (``fusestatic="false"``) so that they can be
     named as `ee` or `base`; mesh geometry is dropped, since kinematics needs none of it
     and ``package://`` paths or mesh formats MuJoCo cannot read would stop the compile.
-    Inertias come from the ``<inertial>`` elements.
+    Inertias come from the ``<inertial>`` elements. A joint locked by equal limits keeps
+    its ``<limit>`` without them: MuJoCo loads such a joint as unlimited either way (and
+    `load` reads the range from the file, `urdf_ranges`), but from version 4 it also warns
+    and writes ``MUJOCO_LOG.TXT`` into the working directory.
     """
+    for joint in root.iter("joint"):
+        limit = joint.find("limit")
+        if limit is not None and _locked(limit):
+            del limit.attrib["lower"], limit.attrib["upper"]
     for link in root.iter("link"):
         for tag in ("visual", "collision"):
             for el in list(link.findall(tag)):
@@ -40,6 +47,14 @@ def prepare_urdf(root: ET.Element) -> str:
     ext = ET.SubElement(root, "mujoco")
     ET.SubElement(ext, "compiler", fusestatic="false", discardvisual="true", strippath="false")
     return ET.tostring(root, encoding="unicode")
+
+
+def _locked(limit: ET.Element) -> bool:
+    """Whether a URDF ``<limit>`` gives equal lower and upper bounds."""
+    try:
+        return float(limit.get("lower", "nan")) == float(limit.get("upper", "nan"))
+    except ValueError:  # not numbers: MuJoCo's compile says so
+        return False
 
 
 def compile_model(source: str):
