@@ -29,7 +29,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 STAGES = ("ttir", "ttgir", "llir", "ptx", "cubin")
 
 
-def dump(folder: str, dtype: str) -> list[str]:
+def dump(folder: str, dtype: str, hoist: bool) -> list[str]:
     """Lower each kernel for CUDA, writing its Triton IR to `folder`; returns the names."""
     import jax
 
@@ -62,7 +62,9 @@ def dump(folder: str, dtype: str) -> list[str]:
     dt = jnp.dtype(dtype)
 
     def ik(kind):
-        opts = Options("lm", kind, 32, True, False, Settings(plan="accelerator", kernel="fused"))
+        opts = Options(
+            "lm", kind, 32, True, False, Settings(plan="accelerator", kernel="fused", hoist=hoist)
+        )
 
         def solve(chain, target, q0, words):
             tol = dt.type(1e-3)
@@ -166,6 +168,9 @@ def main() -> None:
     parser.add_argument("--triton-python", help="a python with the triton package")
     parser.add_argument("--warps", type=int, default=4)
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    parser.add_argument(
+        "--no-hoist", action="store_true", help="the IK kernel with Settings(hoist=False)"
+    )
     parser.add_argument("--compile", metavar="DIR", help=argparse.SUPPRESS)  # the child's
     parser.add_argument("--names", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -175,7 +180,7 @@ def main() -> None:
     if not args.triton_python:
         parser.error("--triton-python: a python with the triton package is needed")
     with tempfile.TemporaryDirectory() as folder:
-        names = dump(folder, args.dtype)
+        names = dump(folder, args.dtype, not args.no_hoist)
         child = [args.triton_python, __file__, "--compile", folder, "--names", ",".join(names)]
         result = subprocess.run(
             child + ["--warps", str(args.warps)], capture_output=True, text=True, check=False
