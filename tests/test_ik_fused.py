@@ -405,6 +405,49 @@ def test_used_only_where_it_applies(arm5, monkeypatch):
         jk.ik(arm5, np.zeros(3))
 
 
+def test_a_kernel_that_cannot_be_built_falls_back_to_xla(arm5, monkeypatch):
+    """Where the kernel that the defaults chose fails to build (here: its program raises,
+    as a jaxlib whose Triton refuses the IR would), `jk.ik` answers with XLA's program and
+    warns, and the kernels stay off for the process; a kernel asked for by name raises."""
+    from jaxkin._ik import api
+
+    real, calls = api._program, []
+
+    def program(options):
+        def run(opts, *args, **kwargs):
+            calls.append(opts.settings.kernel)
+            if opts.settings.kernel == "fused" or broken_xla:
+                raise RuntimeError(f"Triton: cannot build the {opts.settings.kernel} program")
+            return real(options)(opts, *args, **kwargs)
+
+        return run
+
+    monkeypatch.setattr(api, "_program", program)
+    monkeypatch.setattr(_ik_fused, "available", lambda *a: True)  # as on a GPU
+    monkeypatch.setattr(_device, "_failed", None)
+    target = _near_zero_targets(arm5)[0]  # solved from the default q0
+    broken_xla = False
+    with pytest.raises(RuntimeError, match="cannot build the fused program"):
+        with settings(kernel="fused"):
+            jk.ik(arm5, target)
+    assert _device._failed is None
+    with pytest.warns(RuntimeWarning, match=r"could not be built \(RuntimeError: Triton: "):
+        res = jk.ik(arm5, target)
+    assert calls[-2:] == ["fused", "xla"] and bool(res.success)
+    with settings(kernel="xla"):
+        np.testing.assert_array_equal(res.q, jk.ik(arm5, target).q)  # XLA's own answer
+    assert "Triton: cannot build" in _device._failed
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(_device, "capability", lambda: 9.0)
+    assert not _device.fused_kernels()  # off for the process, fk's kernel too
+    broken_xla = True  # both fail: the kernel's error, no warning
+    monkeypatch.setattr(_device, "_failed", None)
+    calls.clear()
+    with pytest.raises(RuntimeError, match="cannot build the fused program"):
+        jk.ik(arm5, target)
+    assert calls == ["fused", "xla"] and _device._failed is None
+
+
 def test_vmap_and_grad_through_the_kernel(arm5, through_kernel):
     """Under jax.vmap the kernel gives the batch's answers; jax.grad differentiates the
     solution implicitly, as the XLA solver's (the kernel itself is never differentiated).

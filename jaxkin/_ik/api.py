@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax._src import core as jax_core
 
+from .. import _device
 from .. import _validate as v
 from .._errors import JaxkinError
 from .._model.chain import check_chain
@@ -293,30 +294,52 @@ def ik(
     chosen = config.current()
     plain = weights is None and active is None
     use_fused = plain and fused.available(method, fixed_step, chain, chosen.kernel)
-    rows = per_ee * int(np.prod(chain.ee_shape, dtype=int))
-    settings = config.resolve(chosen, use_fused, rows)
-    opts = Options(method, kind, restarts, bool(limits), fixed_step, settings)
     size = int(np.prod(batch, dtype=np.int64))
     top = _top_level()
-    rows = plan.padded(settings, size) if top and chunk_size is None else None
-    if rows is not None and jax.device_count() > 1:
-        rows = None  # a batch laid across devices is solved as it is
-    options = plan.compile_options(settings, rows or min(size, chunk_size or size))
-    run = _program(options if top else ())
     args = (
         key, jnp.asarray(tol_pos, dt), jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
         jnp.asarray(step if fixed_step else 0.0, dt), active,
     )  # fmt: skip
-    if rows is None:
-        return run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
-                   batch=batch, tail=tail)  # fmt: skip
-    # a bucket's program: the batch flattened and padded to `rows`, solved, then sliced
-    flat_t, flat_q, flat_w = _flatten(
-        chain, target, q0, weights, dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows
-    )
-    flat = run(opts, chain, flat_t, flat_q, flat_w, *args, jnp.int32(size), chunk_size=None,
-               batch=(rows,), tail=tail)  # fmt: skip
-    return _unpad(flat, size=size, batch=batch)
+
+    def solve(use_fused):
+        rows = per_ee * int(np.prod(chain.ee_shape, dtype=int))
+        settings = config.resolve(chosen, use_fused, rows)
+        opts = Options(method, kind, restarts, bool(limits), fixed_step, settings)
+        rows = plan.padded(settings, size) if top and chunk_size is None else None
+        if rows is not None and jax.device_count() > 1:
+            rows = None  # a batch laid across devices is solved as it is
+        options = plan.compile_options(settings, rows or min(size, chunk_size or size))
+        run = _program(options if top else ())
+        if rows is None:
+            return run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
+                       batch=batch, tail=tail)  # fmt: skip
+        # a bucket's program: the batch flattened and padded to `rows`, solved, then sliced
+        flat_t, flat_q, flat_w = _flatten(
+            chain, target, q0, weights, dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows
+        )
+        flat = run(opts, chain, flat_t, flat_q, flat_w, *args, jnp.int32(size),
+                   chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
+        return _unpad(flat, size=size, batch=batch)
+
+    if use_fused and top and chosen.kernel is None:  # the kernel by default
+        return _kernel_or_xla(solve)
+    return solve(use_fused)
+
+
+def _kernel_or_xla(solve):
+    """`solve(True)`, through the fused kernel that the defaults chose; where that fails
+    (a jaxlib or Triton that cannot build the kernel) but `solve(False)`, XLA's program,
+    does not, the latter's answer, and the kernels off for the rest of the process with
+    a warning (`jaxkin._device.give_up`). Where both fail, the kernel's error."""
+    try:
+        return solve(True)
+    except Exception as exc:
+        try:
+            res = solve(False)
+        except Exception:
+            raise exc from None
+        _device.give_up(exc, stacklevel=3)  # the warning points at jk.ik's caller
+        return res
 
 
 def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active,

@@ -46,7 +46,9 @@ class Settings:
             so that it solves as the XLA queue does (its residuals have 3 or 6 rows).
         kernel: "fused" (the GPU kernel of `jaxkin._ik.fused`; interpreted by Pallas on
             a CPU, for the tests) or "xla" (the work queue); None: fused where it
-            applies (LM on a spatial chain on one CUDA GPU of capability >= 8.0).
+            applies (LM on a spatial chain on one CUDA GPU of capability >= 8.0),
+            and XLA's program, with a warning, for the rest of the process where a
+            top-level call's kernel cannot be built (`jaxkin._device.give_up`).
         block, warps: lanes (GPU threads) per fused kernel program and its warps.
         lanes: the fused kernel's lanes per target (a power of 2; fewer where the target
             has fewer seeds): lane l tries seeds l, l + lanes, ..., and no seed above the
