@@ -6,6 +6,7 @@ from __future__ import annotations
 import warnings
 
 import jax
+from jax._src import core as jax_core
 
 #: why the kernels are off for this process (`give_up`), or None
 _failed: str | None = None
@@ -52,3 +53,28 @@ def triton() -> bool:
     except ImportError:  # pragma: no cover - a jax without Pallas' GPU backend
         return False
     return True
+
+
+def top_level() -> bool:
+    """Whether no JAX transformation is tracing: a call here compiles and runs its own
+    program (and may carry compile options, which JAX refuses on a nested one)."""
+    clean = getattr(jax_core, "trace_state_clean", None)
+    return clean is not None and clean()
+
+
+def kernel_or_xla(call, stacklevel: int = 2):
+    """`call(True)`, through a fused kernel that the defaults chose; where that fails (a
+    jaxlib or Triton that cannot build the kernel) but `call(False)`, XLA's program, does
+    not, the latter's answer, and the kernels off for the rest of the process with a
+    warning (`give_up`; `stacklevel` as its, from the caller). Where both fail, the
+    kernel's error. Only a top-level call (`top_level`) compiles here, so only it can
+    fall back."""
+    try:
+        return call(True)
+    except Exception as exc:
+        try:
+            out = call(False)
+        except Exception:
+            raise exc from None
+        give_up(exc, stacklevel + 1)
+        return out

@@ -50,13 +50,24 @@ def applies(chain, q) -> bool:
     """Whether the kernel serves `jk.fk`, `jk.end_effector` and `jk.jacobian` (the end
     effector's, analytic) of `chain` at `q`: an unbatched planar or spatial chain, float32
     or float64, on one NVIDIA GPU that Pallas' Triton backend supports
-    (`jaxkin._device`), unless `ENV` says otherwise. Decided when a program is traced."""
-    choice = os.environ.get(ENV, "")
-    if choice not in ("", "fused", "xla"):
-        raise JaxkinError(f"{ENV}: expected 'fused' or 'xla' (or unset), got {choice!r}")
+    (`jaxkin._device`), unless `ENV` says otherwise. Asked by each public call, before
+    its program (`jaxkin._kinematics._route`)."""
+    choice = _choice()
     if choice == "xla" or (choice != "fused" and not _device.fused_kernels()):
         return False  # the device first: the cheapest test, and the CPU's answer
     return _chain_fits(chain) and _dtype(chain, q) in (jnp.float32, jnp.float64)
+
+
+def by_default() -> bool:
+    """Whether the kernel is left to `applies` (`ENV` unset), not asked for by name."""
+    return _choice() == ""
+
+
+def _choice() -> str:
+    choice = os.environ.get(ENV, "")
+    if choice not in ("", "fused", "xla"):
+        raise JaxkinError(f"{ENV}: expected 'fused' or 'xla' (or unset), got {choice!r}")
+    return choice
 
 
 def run(chain, q, what):

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _fk_fused
+from . import _device, _fk_fused
 from . import _validate as v
 from ._errors import JaxkinError
 from ._model.chain import check_chain
@@ -39,12 +39,13 @@ def fk(chain, q):
     On one NVIDIA GPU (compute capability 8.0 or newer), a serial chain's `fk`,
     `end_effector`, `jacobian` and `jacobians` (analytic) each run as one fused kernel
     that reads q once and writes the result once; their derivatives are those of XLA's
-    program, which ``JAXKIN_FK_KERNEL=xla`` selects instead (read when a program is
-    traced).
+    program, which ``JAXKIN_FK_KERNEL=xla`` selects instead (read at each call, or when
+    the caller's program is traced). Where the kernel cannot be built, a call outside
+    any trace warns and gives XLA's program, which serves from then on.
     """
     check_chain(chain)
     q = v.joint_config(chain, q)
-    return _frames(chain, q)
+    return _route(lambda fused: _frames(chain, q, fused), chain, q)
 
 
 def end_effector(chain, q):
@@ -52,26 +53,23 @@ def end_effector(chain, q):
     tree's k end effectors (..., k, 4, 4)."""
     check_chain(chain)
     q = v.joint_config(chain, q)
-    return _end_effector(chain, q)
+    return _route(lambda fused: _end_effector(chain, q, fused), chain, q)
 
 
 # The kernels run jitted, also when called eagerly: one compile per chain structure, shape
 # and dtype, then cached. Op by op, every eager call re-traced and re-compiled the spatial
 # kernel's `lax.scan` (its body is a fresh closure each time) and dispatched dozens of ops.
 # Under an outer `jit` these inline. On a GPU, a serial chain's fk, end effector and
-# analytic Jacobians are one fused kernel each (`jaxkin._fk_fused`).
-@jax.jit
-def _frames(chain, q):
-    if _fk_fused.applies(chain, q):
-        return _fk_fused.run(chain, q, "frames")
-    return chain._frames(q)
+# analytic Jacobians are one fused kernel each (`jaxkin._fk_fused`), where `fused`
+# (static, so that a kernel that cannot be built has a program without it: `_route`).
+@partial(jax.jit, static_argnames=("fused",))
+def _frames(chain, q, fused):
+    return _fk_fused.run(chain, q, "frames") if fused else chain._frames(q)
 
 
-@jax.jit
-def _end_effector(chain, q):
-    if _fk_fused.applies(chain, q):
-        return _fk_fused.run(chain, q, "ee")
-    return chain._end_effector(q)
+@partial(jax.jit, static_argnames=("fused",))
+def _end_effector(chain, q, fused):
+    return _fk_fused.run(chain, q, "ee") if fused else chain._end_effector(q)
 
 
 @jax.jit
@@ -79,12 +77,10 @@ def _ee_jacobian(chain, q):
     return _fk_fused.run(chain, q, "jacobian")
 
 
-@partial(jax.jit, static_argnames=("method", "eps"))
-def _jacobians(chain, q, method, eps):
+@partial(jax.jit, static_argnames=("method", "eps", "fused"))
+def _jacobians(chain, q, method, eps, fused=False):
     if method == "analytic":
-        if _fk_fused.applies(chain, q):
-            return _fk_fused.run(chain, q, "jacobians")
-        return chain._jacobians(q)
+        return _fk_fused.run(chain, q, "jacobians") if fused else chain._jacobians(q)
     if method == "autodiff":
         return _jacobians_autodiff(chain, q)
     return _jacobians_fd(chain, q, eps)
@@ -171,7 +167,19 @@ def jacobians(chain, q, *, method="analytic", eps=None):
     eps = _check_eps(eps)
     if method not in METHODS:
         raise JaxkinError(f"method: expected one of {METHODS}, got {method!r}")
-    return _jacobians(chain, q, method, eps)
+    if method != "analytic":
+        return _jacobians(chain, q, method, eps)
+    return _route(lambda fused: _jacobians(chain, q, method, eps, fused), chain, q)
+
+
+def _route(call, chain, q):
+    """`call(fused)`, `fused` whether the GPU kernel serves `chain` at `q`
+    (`jaxkin._fk_fused.applies`); where the defaults chose it and it cannot be built, a
+    top-level call falls back to XLA's program (`jaxkin._device.kernel_or_xla`)."""
+    fused = _fk_fused.applies(chain, q)
+    if fused and _fk_fused.by_default() and _device.top_level():
+        return _device.kernel_or_xla(call, stacklevel=3)  # warns at the public's caller
+    return call(fused)
 
 
 def jacobian(chain, q, *, frame=None, method="analytic", eps=None):
@@ -189,9 +197,13 @@ def jacobian(chain, q, *, frame=None, method="analytic", eps=None):
     if method == "analytic" and i == chain.frame_count - 1:
         q = v.joint_config(chain, q)
         _check_eps(eps)
-        if _fk_fused.applies(chain, q):  # the end effector's alone, by the GPU kernel
-            return _ee_jacobian(chain, q)
-        return _jacobians(chain, q, method, None)[..., i, :, :]  # checked above
+
+        def call(fused):  # the end effector's alone, by the GPU kernel
+            if fused:
+                return _ee_jacobian(chain, q)
+            return _jacobians(chain, q, method, None)[..., i, :, :]  # checked above
+
+        return _route(call, chain, q)
     return jacobians(chain, q, method=method, eps=eps)[..., i, :, :]
 
 

@@ -163,6 +163,36 @@ def test_used_only_where_it_applies(chains, monkeypatch):
         _fk_fused.applies(panda, q)
 
 
+def test_a_kernel_that_cannot_be_built_falls_back_to_xla(chains, monkeypatch):
+    """On a GPU (as the device query says here), a kernel that cannot be built (its launch
+    raises, as a jaxlib whose Triton refuses the IR would) gives way to XLA's program,
+    with one warning, and the kernels stay off for the process."""
+    if jax.device_count() != 1:
+        pytest.skip("the kernels serve one device")
+    chain = chains["planar RPR"]
+    q = _q(chain, jnp.float32, shape=(5, 2))  # a shape of its own: traced afresh
+    want = [np.asarray(f(chain, q)) for f in (jk.fk, jk.jacobian)]
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(_device, "capability", lambda: 9.0)
+    monkeypatch.setattr(_device, "_failed", None)
+    monkeypatch.delenv(_fk_fused.ENV, raising=False)
+    calls = []
+
+    def launch(*args):
+        calls.append(args[2])
+        raise RuntimeError("Triton: cannot build the kernel")
+
+    monkeypatch.setattr(_fk_fused, "_launch", launch)
+    assert _fk_fused.applies(chain, q)
+    with pytest.warns(RuntimeWarning, match=r"could not be built \(RuntimeError: Triton: "):
+        got = jk.fk(chain, q)
+    assert calls == ["frames"] and "cannot build" in _device._failed
+    np.testing.assert_array_equal(np.asarray(got), want[0])
+    assert not _fk_fused.applies(chain, q)
+    np.testing.assert_array_equal(np.asarray(jk.jacobian(chain, q)), want[1])  # no kernel
+    assert calls == ["frames"]
+
+
 def test_public_functions_take_the_kernel_where_it_applies(chains, monkeypatch):
     """`jk.fk`, `jk.end_effector`, `jk.jacobian` and `jk.jacobians` route through the
     kernel (forced here, through the interpreter) and keep their answers."""

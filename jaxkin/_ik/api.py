@@ -10,7 +10,6 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax._src import core as jax_core
 
 from .. import _device
 from .. import _validate as v
@@ -295,7 +294,7 @@ def ik(
     plain = weights is None and active is None
     use_fused = plain and fused.available(method, fixed_step, chain, chosen.kernel)
     size = int(np.prod(batch, dtype=np.int64))
-    top = _top_level()
+    top = _device.top_level()
     args = (
         key, jnp.asarray(tol_pos, dt), jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
         jnp.asarray(step if fixed_step else 0.0, dt), active,
@@ -322,24 +321,8 @@ def ik(
         return _unpad(flat, size=size, batch=batch)
 
     if use_fused and top and chosen.kernel is None:  # the kernel by default
-        return _kernel_or_xla(solve)
+        return _device.kernel_or_xla(solve, stacklevel=2)  # warns at jk.ik's caller
     return solve(use_fused)
-
-
-def _kernel_or_xla(solve):
-    """`solve(True)`, through the fused kernel that the defaults chose; where that fails
-    (a jaxlib or Triton that cannot build the kernel) but `solve(False)`, XLA's program,
-    does not, the latter's answer, and the kernels off for the rest of the process with
-    a warning (`jaxkin._device.give_up`). Where both fail, the kernel's error."""
-    try:
-        return solve(True)
-    except Exception as exc:
-        try:
-            res = solve(False)
-        except Exception:
-            raise exc from None
-        _device.give_up(exc, stacklevel=3)  # the warning points at jk.ik's caller
-        return res
 
 
 def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active,
@@ -411,13 +394,6 @@ _flatten = jax.jit(_flat_rows, static_argnames=("dtype", "batch", "tail", "rows"
 def _unpad(result, *, size, batch):
     """The first `size` rows of a padded solve's `IKResult`, in the batch's shape."""
     return jax.tree_util.tree_map(lambda x: x[:size].reshape(batch + x.shape[1:]), result)
-
-
-def _top_level() -> bool:
-    """Whether `jk.ik` runs outside every trace (jit, vmap, grad): only a top-level jit
-    may carry compile options (JAX refuses them on a nested one)."""
-    clean = getattr(jax_core, "trace_state_clean", None)
-    return clean is not None and clean()
 
 
 @functools.cache
