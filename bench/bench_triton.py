@@ -1,7 +1,7 @@
 """Triton's compile of jaxkin's GPU kernels, measured on any machine (no GPU needed).
 
     python bench/bench_triton.py --triton-python /tmp/tvenv/bin/python
-    python bench/bench_triton.py --triton-python /tmp/tvenv/bin/python --dtype float64
+    python bench/bench_triton.py --triton-python /tmp/tvenv/bin/python --dtype float64 --hoist
 
 Lowers each kernel as JAX does for CUDA (Pallas' Triton IR, captured from the lowering)
 and compiles it for an sm_90 GPU (H100) with the `triton` package, which carries its own
@@ -169,7 +169,7 @@ def main() -> None:
     parser.add_argument("--warps", type=int, default=4)
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     parser.add_argument(
-        "--no-hoist", action="store_true", help="the IK kernel with Settings(hoist=False)"
+        "--hoist", action="store_true", help="the IK kernel with Settings(hoist=True)"
     )
     parser.add_argument("--compile", metavar="DIR", help=argparse.SUPPRESS)  # the child's
     parser.add_argument("--names", help=argparse.SUPPRESS)
@@ -180,7 +180,7 @@ def main() -> None:
     if not args.triton_python:
         parser.error("--triton-python: a python with the triton package is needed")
     with tempfile.TemporaryDirectory() as folder:
-        names = dump(folder, args.dtype, not args.no_hoist)
+        names = dump(folder, args.dtype, args.hoist)
         child = [args.triton_python, __file__, "--compile", folder, "--names", ",".join(names)]
         result = subprocess.run(
             child + ["--warps", str(args.warps)], capture_output=True, text=True, check=False

@@ -354,9 +354,9 @@ def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype, cuda_lowering):
         return _ik_fused.solve(opts, chain, target, q0, words, tol, tol, jnp.int32(20))
 
     launches, exported = [], []
-    cases = [(5, 2048, True), (300, 2048, True)]
+    cases = [(5, 2048, False), (300, 2048, False)]
     if kind == "pose" and dtype == jnp.float32:  # several launches: one case is enough
-        cases += [(5, 4, True), (300, 4, True), (5, 2048, False)]  # and constants at use
+        cases += [(5, 4, False), (300, 4, False), (5, 2048, True)]  # and constants hoisted
     for size, programs, hoist in cases:
         chosen = Settings(
             plan="accelerator", kernel="fused", programs=programs, turns=1, hoist=hoist
@@ -380,7 +380,7 @@ def test_lowers_to_triton_for_a_gpu(arm5, kind, dtype, cuda_lowering):
     if len(launches) > 2:
         assert launches[2] == launches[3] and launches[2][0]["grid_x"] == "4 : i32"
         assert "stablehlo.while" in exported[3]  # 300 targets in 3 launches: a loop of them
-        assert launches[4][1] != launches[0][1]  # constants loaded where used: another kernel
+        assert launches[4][1] != launches[0][1]  # constants loaded once: another kernel
 
 
 def test_used_only_where_it_applies(arm5, monkeypatch):

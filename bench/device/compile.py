@@ -96,8 +96,8 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--lanes", default="", help="steady rows again with these lanes")
     parser.add_argument(
-        "--no-hoist", action="store_true",
-        help="steady rows again with the constants loaded where used (Settings.hoist)",
+        "--hoist", action="store_true",
+        help="steady rows again with the constants loaded once (Settings.hoist)",
     )  # fmt: skip
     parser.add_argument("--cache-dir", default="", help="the persistent compilation cache")
     parser.add_argument(
@@ -146,7 +146,7 @@ def run(args) -> None:
             flush=True,
         )
     variants = [{}] + [{"lanes": int(x)} for x in args.lanes.split(",") if x]
-    variants += [{"hoist": False}] if args.no_hoist else []
+    variants += [{"hoist": True}] if args.hoist else []
     for changes in variants:
         with settings(**changes) as chosen:
             for size in steady:

@@ -62,7 +62,7 @@ for SECTION in "$@"; do
     short19)  # issue 19's goals in the least device time: first calls at new batch sizes,
         # steady rows, the persistent cache in a new process, fk at 1e7
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
-            --runs 3 --no-hoist --cache-dir /tmp/jaxkin-cache
+            --runs 3 --hoist --cache-dir /tmp/jaxkin-cache
         run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
         ;;

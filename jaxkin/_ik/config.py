@@ -61,10 +61,12 @@ class Settings:
         kernel_file: keep the fused kernel's compile in XLA's kernel file
             (`jaxkin._ik.kernel_cache.xla_options`), so that a new batch size or process
             does not compile it again; False: XLA compiles it with every program.
-        hoist: the fused kernel loads the chain's constants once, before its loop, and
-            holds them in registers (ptxas then spills ~700 bytes a thread for the
-            Panda); False: it loads each where it is used (no spills; more loads, all
-            hits in the cache). Not yet measured on a GPU (bench/README.md, run 4).
+        hoist: True: the fused kernel loads the chain's constants once, before its
+            loop, and holds them in registers (ptxas then spills ~700 bytes a thread
+            for the Panda); False (the default): it loads each where it is used (24
+            bytes spilled; more loads, all hits in the cache). On an H200 (run 4 of
+            bench/README.md) False took the Panda's batch of 1e6 from 159 to 114 ms,
+            and its batch of 2000 from 2.95 to 3.43 ms.
         progress: LM gives up an attempt whose cost stops falling fast
             (`jaxkin._ik.lm.slow`) and, where no seed converges, polishes the best one to
             the end; False: every attempt runs to its end (`lm.stalled` or max_iters).
@@ -81,7 +83,7 @@ class Settings:
     turns: int = 8
     progress: bool = True
     kernel_file: bool = True
-    hoist: bool = True
+    hoist: bool = False
 
     def __post_init__(self):
         for name, allowed in (("plan", PLANS), ("held_by", HELD_BY), ("kernel", KERNELS)):
