@@ -325,6 +325,15 @@ def section_throughput(args):
                     ]
                 )
                 print(" | ".join(rows[-1]), flush=True)
+    for batch in args.sizes:  # the card's copy bandwidth, for the goal of 50 % of it
+        x = jnp.ones((batch, 32), jnp.float32)  # 128 bytes an item, read and written
+        t = time_jit(lambda a: a + 1.0, x, runs=args.runs)
+        rows.append(
+            ["-", "copy (x + 1)", f"{batch:g}", fmt_seconds(t.compile_s),
+             fmt_seconds(t.best_s), fmt_seconds(t.median_s), "-",
+             f"{2 * x.nbytes / t.best_s / 1e9:.3g}", "-"]
+        )  # fmt: skip
+        print(" | ".join(rows[-1]), flush=True)
     print()
     print_table(
         [
