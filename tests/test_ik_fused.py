@@ -306,7 +306,8 @@ def through_kernel(arm5):
     out of reach, the 6 of `_near_zero_targets`, then random ones in the limits, in 5
     blocks of 32 (the last padded) on a grid of 2 programs of 2 blocks each: 2 launches,
     the first with 2 blocks a program (in turns), the second with one block, on program 0
-    (program 1 idle). (targets, IKResult)"""
+    (program 1 idle). As on a GPU (the accelerator plan), the batch is padded to the
+    launches (256 targets), whose last 3 blocks are not solved. (targets, IKResult)"""
     rng = np.random.default_rng(5)
     lo, hi = _box(arm5)
     poses = np.array(jk.end_effector(arm5, rng.uniform(lo, hi, (130, arm5.dof))))
@@ -314,7 +315,7 @@ def through_kernel(arm5):
     poses[1, 0, 3] += 5.0
     target = poses[:, :3, 3]
     target[2:8] = _near_zero_targets(arm5)
-    with settings(kernel="fused", programs=2, turns=2):
+    with settings(kernel="fused", plan="accelerator", programs=2, turns=2):
         return target, jk.ik(arm5, target, **THROUGH)
 
 
@@ -446,6 +447,21 @@ def test_a_kernel_that_cannot_be_built_falls_back_to_xla(arm5, monkeypatch):
     with pytest.raises(RuntimeError, match="cannot build the fused program"):
         jk.ik(arm5, target)
     assert calls == ["fused", "xla"] and _device._failed is None
+
+
+def test_batch_sizes_of_a_launch_share_one_program(arm5, through_kernel, monkeypatch):
+    """The GPU plan pads a batch to the kernel's launches: 129 targets run the program of
+    the 130 above (no new trace, as on a GPU no new compile) and get the same answers."""
+    target, res = through_kernel
+    traced = []
+    monkeypatch.setattr(
+        _ik_fused, "solve", lambda *a, f=_ik_fused.solve, **k: traced.append(1) or f(*a, **k)
+    )
+    with settings(kernel="fused", plan="accelerator", programs=2, turns=2):
+        fewer = jk.ik(arm5, target[:129], **THROUGH)
+    assert traced == []
+    for got, want in zip(jax.tree.leaves(fewer), jax.tree.leaves(res), strict=True):
+        np.testing.assert_array_equal(got, np.asarray(want)[:129])
 
 
 def test_vmap_and_grad_through_the_kernel(arm5, through_kernel):

@@ -252,9 +252,12 @@ def lanes_of(settings, n_seeds):
     return 1 << max(0, (want - 1).bit_length()) if want > 1 else 1
 
 
-def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret=False):
+def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret=False,
+          count=None):  # fmt: skip
     """Every target's seeds in one kernel: target (B, ...), q0 (B, n), words (B,) uint32
-    (the seeds' hash words, `jaxkin._ik.seeds.target_words`).
+    (the seeds' hash words, `jaxkin._ik.seeds.target_words`); `count` (traced) or None:
+    only the first `count` targets are solved (a padded batch: the others' answers are
+    whatever the output held).
 
     A program takes `block / lanes` targets (`opts.settings`: block, lanes, warps), one
     GPU thread per lane. Returns (q (B, n), iterations (B,)).
@@ -299,7 +302,9 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     halves = jnp.stack([words >> 16, words & 0xFFFF], 1).astype(dt)
     x = jnp.concatenate([t.astype(dt), q0, halves, jnp.zeros((size, width - rows - n - 2), dt)], 1)
     x = blocked(x)
-    count = np.minimum(need - held * np.arange(launches), held).astype(np.int32)
+    # the blocks each launch solves (every block of a padded batch's `count` targets)
+    solved = need if count is None else (count + per - 1) // per
+    count = jnp.clip(solved - held * jnp.arange(launches, dtype=jnp.int32), 0, held)
     consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
     joints, kind, limits = chain.joints, opts.kind, opts.limits
 

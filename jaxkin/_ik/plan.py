@@ -35,14 +35,21 @@ def padded(settings, size: int) -> int | None:
     trace, for `settings` (resolved): the CPU's work queue solves a batch padded to the next
     power of two (at least 8; above `POWERS_UP_TO`, the next multiple of a quarter of the
     power of two below), whose extra rows it never takes, so that every batch size of a
-    bucket runs one compiled program; None (the exact size) elsewhere.
+    bucket runs one compiled program; the fused GPU kernel a batch padded to its launches
+    (65536 targets at the defaults' 4 targets a block: every batch up to that shares one
+    program, and the kernel skips the padding's blocks); None (the exact size) elsewhere.
 
     The answers do not change (a target's seeds come from its index, and its answer does
     not depend on the slots); the padding costs memory and the setup of its rows, not
     iterations. Within a bucket a new batch size costs two small programs (the padding
     and the slicing, ~0.1 s) instead of the solver's compile (~2 s on a 2-core Xeon).
     """
-    if settings.plan != "cpu" or settings.kernel != "xla" or size < 1:
+    if size < 1:
+        return None
+    if settings.kernel == "fused" and settings.plan == "accelerator":
+        launch = settings.programs * settings.turns * max(1, settings.block // settings.lanes)
+        return -(-size // launch) * launch
+    if settings.plan != "cpu" or settings.kernel != "xla":
         return None
     if size <= POWERS_UP_TO:
         return max(8, 1 << (size - 1).bit_length())

@@ -44,8 +44,8 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
     """Solve a flat batch: target a `Goal` (B, ...), q0 (B, n), keys (B,), a chunk of the
     `batch` targets of one call (static; the plan's seeds side by side depend on it);
     `active` (n,) bool or None: the joints that move (the others keep q0's values);
-    `count` (traced) or None: the first `count` targets of a padded batch (the CPU's work
-    queue only: the others are not solved).
+    `count` (traced) or None: the first `count` targets of a padded batch (the others are
+    not solved).
 
     Returns (q (B, n), iterations (B,)).
     """
@@ -54,8 +54,9 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
     if opts.settings.kernel == "fused":  # every target's seeds side by side in one kernel
         interpret = jax.default_backend() == "cpu"  # the tests' way to run it
         return fused.solve(
-            opts, chain, target.target, q0, keys, tol_pos, tol_rot, max_iters, interpret=interpret
-        )
+            opts, chain, target.target, q0, keys, tol_pos, tol_rot, max_iters,
+            interpret=interpret, count=count,
+        )  # fmt: skip
     if opts.restarts:
         box_lo, box_hi = (b.astype(dt) for b in seed_box(chain))
         drawn = draw(keys, opts.restarts, box_lo, box_hi)
