@@ -257,7 +257,7 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     """Every target's seeds in one kernel: target (B, ...), q0 (B, n), words (B,) uint32
     (the seeds' hash words, `jaxkin._ik.seeds.target_words`); `count` (traced) or None:
     only the first `count` targets are solved (a padded batch: the others' answers are
-    whatever the output held).
+    zeros).
 
     A program takes `block / lanes` targets (`opts.settings`: block, lanes, warps), one
     GPU thread per lane. Returns (q (B, n), iterations (B,)).
@@ -303,6 +303,7 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     x = jnp.concatenate([t.astype(dt), q0, halves, jnp.zeros((size, width - rows - n - 2), dt)], 1)
     x = blocked(x)
     # the blocks each launch solves (every block of a padded batch's `count` targets)
+    count_targets = count
     solved = need if count is None else (count + per - 1) // per
     count = jnp.clip(solved - held * jnp.arange(launches, dtype=jnp.int32), 0, held)
     consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
@@ -358,6 +359,8 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     else:
         out = jax.lax.map(one, parts)
     out = out.reshape(launches * held * per, answers)[:size]
+    if count_targets is not None:  # the padding's rows were never written: zeros
+        out = jnp.where((jnp.arange(size) < count_targets)[:, None], out, jnp.zeros((), dt))
     return out[:, :n], out[:, n].astype(jnp.int32)
 
 
