@@ -304,7 +304,7 @@ def ik(
         rows = per_ee * int(np.prod(chain.ee_shape, dtype=int))
         settings = config.resolve(chosen, use_fused, rows)
         opts = Options(method, kind, restarts, bool(limits), fixed_step, settings)
-        rows = plan.padded(settings, size) if top and chunk_size is None else None
+        rows = plan.padded(settings, size, restarts + 1) if top and chunk_size is None else None
         if rows is not None and jax.device_count() > 1:
             rows = None  # a batch laid across devices is solved as it is
         options = plan.compile_options(settings, rows or min(size, chunk_size or size))

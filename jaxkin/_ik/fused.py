@@ -245,6 +245,14 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
     return q, jnp.sum(s["total"], axis=1)
 
 
+def launch_targets(settings, n_seeds) -> int:
+    """The targets of one launch on a GPU: `settings.programs` programs of
+    `settings.turns` blocks, each block `block / lanes` targets (`lanes_of`)."""
+    return (
+        settings.programs * settings.turns * max(1, settings.block // lanes_of(settings, n_seeds))
+    )
+
+
 def lanes_of(settings, n_seeds):
     """The lanes per target: `settings.lanes` up to the seeds (a power of 2, as Triton's
     block shapes must be, that divides the block)."""
@@ -303,9 +311,8 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     x = jnp.concatenate([t.astype(dt), q0, halves, jnp.zeros((size, width - rows - n - 2), dt)], 1)
     x = blocked(x)
     # the blocks each launch solves (every block of a padded batch's `count` targets)
-    count_targets = count
     solved = need if count is None else (count + per - 1) // per
-    count = jnp.clip(solved - held * jnp.arange(launches, dtype=jnp.int32), 0, held)
+    blocks = jnp.clip(solved - held * jnp.arange(launches, dtype=jnp.int32), 0, held)
     consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
     joints, kind, limits = chain.joints, opts.kind, opts.limits
 
@@ -350,17 +357,17 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     )
 
     def one(args):
-        count, x = args
-        return launch(count[None], consts, x)
+        blocks, x = args
+        return launch(blocks[None], consts, x)
 
-    parts = (count, x)
+    parts = (blocks, x)
     if launches == 1:
         out = one(tuple(a[0] for a in parts))[None]
     else:
         out = jax.lax.map(one, parts)
     out = out.reshape(launches * held * per, answers)[:size]
-    if count_targets is not None:  # the padding's rows were never written: zeros
-        out = jnp.where((jnp.arange(size) < count_targets)[:, None], out, jnp.zeros((), dt))
+    if count is not None:  # the padding's rows were never written: zeros
+        out = jnp.where((jnp.arange(size) < count)[:, None], out, jnp.zeros((), dt))
     return out[:, :n], out[:, n].astype(jnp.int32)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 
+from .fused import launch_targets
 from .kernel_cache import xla_options
 
 
@@ -30,14 +31,15 @@ UNSPLIT_SLOTS = 512
 POWERS_UP_TO = 4096
 
 
-def padded(settings, size: int) -> int | None:
-    """The rows of the program that solves a batch of `size` targets called outside any
-    trace, for `settings` (resolved): the CPU's work queue solves a batch padded to the next
-    power of two (at least 8; above `POWERS_UP_TO`, the next multiple of a quarter of the
-    power of two below), whose extra rows it never takes, so that every batch size of a
-    bucket runs one compiled program; the fused GPU kernel a batch padded to its launches
-    (65536 targets at the defaults' 4 targets a block: every batch up to that shares one
-    program, and the kernel skips the padding's blocks); None (the exact size) elsewhere.
+def padded(settings, size: int, n_seeds: int) -> int | None:
+    """The rows of the program that solves a batch of `size` targets (of `n_seeds` seeds
+    each) called outside any trace, for `settings` (resolved): the CPU's work queue solves
+    a batch padded to the next power of two (at least 8; above `POWERS_UP_TO`, the next
+    multiple of a quarter of the power of two below), whose extra rows it never takes, so
+    that every batch size of a bucket runs one compiled program; the fused GPU kernel a
+    batch padded to its launches (`fused.launch_targets`: 65536 targets for the defaults'
+    33 seeds; every batch up to that shares one program, and the kernel skips the
+    padding's blocks); None (the exact size) elsewhere.
 
     The answers do not change (a target's seeds come from its index, and its answer does
     not depend on the slots); the padding costs memory and the setup of its rows, not
@@ -47,7 +49,7 @@ def padded(settings, size: int) -> int | None:
     if size < 1:
         return None
     if settings.kernel == "fused" and settings.plan == "accelerator":
-        launch = settings.programs * settings.turns * max(1, settings.block // settings.lanes)
+        launch = launch_targets(settings, n_seeds)
         return -(-size // launch) * launch
     if settings.plan != "cpu" or settings.kernel != "xla":
         return None
