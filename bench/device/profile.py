@@ -2,6 +2,7 @@
 
     python3 bench/device/profile.py ik --n 2000       # Panda IK (bench_ik's problem)
     python3 bench/device/profile.py fk --n 10000000   # Panda fk, all frames
+    python3 bench/device/profile.py ik --n 2000 --top-level   # jk.ik as a script calls it
 
 Traces a few steady calls with `jax.profiler.trace`, reads the trace back with
 `jax.profiler.ProfileData` (no TensorBoard needed) and prints, per device plane, the
@@ -40,8 +41,10 @@ def ik_call(args, n: int, restarts: int, max_iters: int):
     targets = UrdfChain(urdf, "panda_link8").fk(rng.uniform(lo, hi, (n, chain.dof)))
     q0 = rng.uniform(lo, hi, (n, chain.dof))
     tol = (0.5e-3, np.deg2rad(0.5))
-    f = jax.jit(lambda t, q: jk.ik(chain, t, q, restarts=restarts, max_iters=max_iters, tol=tol))
-    return f, (jnp.asarray(targets, jnp.float32), jnp.asarray(q0, jnp.float32))
+    f = lambda t, q: jk.ik(chain, t, q, restarts=restarts, max_iters=max_iters, tol=tol)  # noqa: E731
+    # top level: jk.ik as a script calls it (padded to the kernel's launches on a GPU)
+    inputs = (jnp.asarray(targets, jnp.float32), jnp.asarray(q0, jnp.float32))
+    return (f if args.top_level else jax.jit(f)), inputs
 
 
 def fk_call(args, n: int, *_):
@@ -59,6 +62,7 @@ def main() -> None:
     parser.add_argument("--max-iters", type=int, default=20)
     parser.add_argument("--calls", type=int, default=3)
     parser.add_argument("--top", type=int, default=25)
+    parser.add_argument("--top-level", action="store_true", help="ik: jk.ik itself, not in a jit")
     add_unroll_option(parser)
     args = parser.parse_args()
     make = ik_call if args.what == "ik" else fk_call

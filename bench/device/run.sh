@@ -70,8 +70,8 @@ for SECTION in "$@"; do
         run compile python3 device/compile.py --sizes 2000,2001 --steady 2000 --runs 3
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
         ;;
-    lanes)  # the fused kernel's lanes per target: 8 against the default 32
-        run lanes python3 device/compile.py --sizes 2000 --steady 2000,1e6 --lanes 8
+    lanes)  # the fused kernel's lanes per target: 8 and 16 against the default 32
+        run lanes python3 device/compile.py --sizes 2000 --steady 2000,1e6 --lanes 8,16
         ;;
     fused-compile)  # the fused kernel alone at batch 2000: its compile time (the shortest call)
         run fused-2000 $IK --n 2000 --restarts 32 --max-iters 20 --fused on --no-peers
@@ -90,6 +90,7 @@ for SECTION in "$@"; do
         ;;
     profile)
         run profile-ik python3 device/profile.py ik --n 2000
+        run profile-ik-top python3 device/profile.py ik --n 2000 --top-level
         run profile-fk python3 device/profile.py fk --n 1e7
         ;;
     fk)  # the fused fk kernel (jaxkin._fk_fused) and XLA's program, side by side
