@@ -3,9 +3,11 @@ on: `jaxkin._fk_fused` (fk) and `jaxkin._ik.fused` (IK)."""
 
 from __future__ import annotations
 
+import functools
 import warnings
 
 import jax
+import jax.numpy as jnp
 from jax._src import core as jax_core
 
 #: why the kernels are off for this process (`give_up`), or None
@@ -60,6 +62,20 @@ def top_level() -> bool:
     program (and may carry compile options, which JAX refuses on a nested one)."""
     clean = getattr(jax_core, "trace_state_clean", None)
     return clean is not None and clean()
+
+
+def scalar(value, dtype):
+    """`jnp.asarray(value, dtype)` for a Python number, made once per value, dtype and
+    default device and kept (concrete also under a trace): a call's scalar arguments
+    then cost no operation and no copy to the device (four eager conversions took ~0.3 ms
+    of a 2.9 ms `jk.ik` of 8 targets on a 2-core Xeon)."""
+    return _scalar(value, dtype, jax.config.jax_default_device)
+
+
+@functools.lru_cache(maxsize=256)
+def _scalar(value, dtype, device):
+    with jax.ensure_compile_time_eval():
+        return jnp.asarray(value, dtype)
 
 
 def kernel_or_xla(call, stacklevel: int = 2):

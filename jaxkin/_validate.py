@@ -43,6 +43,8 @@ def as_float(x, name: str):
     dtype. Bool, complex, object and string inputs raise `JaxkinError`.
     """
     if isinstance(x, jax.Array):
+        if x.dtype == np.float32 or x.dtype == np.float64:
+            return x  # as jnp.asarray would give it, without its ~12 us
         arr = x
     elif isinstance(x, list | tuple) and any(map(is_tracer, jax.tree_util.tree_leaves(x))):
         # a list passed through `jit` or `vmap` arrives as a list of tracers

@@ -141,6 +141,24 @@ def test_batch_sizes_of_a_bucket_share_the_solver():
                 np.testing.assert_array_equal(getattr(res, name), getattr(want, name), name)
 
 
+def test_top_level_ik_runs_no_eager_op(arm5, monkeypatch):
+    """A warm top-level `jk.ik` on JAX arrays dispatches only its compiled programs: no
+    operation runs op by op (each costs a dispatch, and on a GPU a copy; four scalar
+    conversions were ~0.3 ms of a 2.9 ms solve of 8 targets on a 2-core Xeon)."""
+    rng = np.random.default_rng(4)
+    q = jnp.asarray(rng.uniform(-1, 1, (4, arm5.dof)), jnp.float32)
+    target, q0 = jk.end_effector(arm5, q), q[::-1]
+    jax.block_until_ready(jk.ik(arm5, target, q0, restarts=2))  # warm-up
+    ops = []
+    eager = jax._src.core.EvalTrace.process_primitive  # every op run op by op
+    spy = lambda self, op, *a, **k: ops.append(str(op)) or eager(self, op, *a, **k)  # noqa: E731
+    monkeypatch.setattr(jax._src.core.EvalTrace, "process_primitive", spy)
+    res = jax.block_until_ready(jk.ik(arm5, target, q0, restarts=2))
+    monkeypatch.undo()
+    assert ops == []
+    assert np.all(np.asarray(res.pos_error)[np.asarray(res.success)] <= 1e-4)
+
+
 def test_ik_legacy_key_shares_the_compile():
     target, q0 = _ik_problem(0)
     jk.ik(_planar(), target, q0, key=jax.random.key(3), **IK_OPTS)

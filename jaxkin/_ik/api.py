@@ -295,9 +295,10 @@ def ik(
     use_fused = plain and fused.available(method, fixed_step, chain, chosen.kernel)
     size = int(np.prod(batch, dtype=np.int64))
     top = _device.top_level()
+    scalar = _device.scalar
     args = (
-        key, jnp.asarray(tol_pos, dt), jnp.asarray(tol_rot, dt), jnp.int32(max_iters),
-        jnp.asarray(step if fixed_step else 0.0, dt), active,
+        key, scalar(tol_pos, dt), scalar(tol_rot, dt), scalar(max_iters, np.int32),
+        scalar(step if fixed_step else 0.0, dt), active,
     )  # fmt: skip
 
     def solve(use_fused):
@@ -316,7 +317,7 @@ def ik(
         flat_t, flat_q, flat_w = _flatten(
             chain, target, q0, weights, dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows
         )
-        flat = run(opts, chain, flat_t, flat_q, flat_w, *args, jnp.int32(size),
+        flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
                    chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
         return _unpad(flat, size=size, batch=batch)
 
