@@ -91,6 +91,8 @@ for SECTION in "$@"; do
     profile)
         run profile-ik python3 device/profile.py ik --n 2000
         run profile-ik-top python3 device/profile.py ik --n 2000 --top-level
+        # the kernel's cost that does not grow with the steps: two iterations a seed
+        run profile-ik-2 python3 device/profile.py ik --n 2000 --max-iters 2
         run profile-fk python3 device/profile.py fk --n 1e7
         ;;
     fk)  # the fused fk kernel (jaxkin._fk_fused) and XLA's program, side by side
