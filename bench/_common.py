@@ -14,6 +14,7 @@ import glob
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import sysconfig
 import time
@@ -309,3 +310,15 @@ def print_table(headers: list[str], rows: list[list[object]], title: str | None 
         if i == 0:
             print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     print(flush=True)
+
+
+def sm_clock() -> str:
+    """The GPU's SM clock now (nvidia-smi), or '' without one."""
+    try:
+        out = subprocess.run(
+            ["nvidia-smi", "--query-gpu=clocks.sm", "--format=csv,noheader"],
+            capture_output=True, text=True, timeout=10,
+        )  # fmt: skip
+        return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""

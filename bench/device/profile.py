@@ -27,7 +27,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "peers"))
-from _common import add_unroll_option, apply_unroll_option, panda_urdf  # noqa: E402
+from _common import add_unroll_option, apply_unroll_option, panda_urdf, sm_clock  # noqa: E402
 from run_peers import UrdfChain  # noqa: E402
 
 import jaxkin as jk  # noqa: E402
@@ -69,6 +69,13 @@ def main() -> None:
     f, inputs = make(args, int(args.n), args.restarts, args.max_iters)
     for _ in range(3):
         jax.block_until_ready(f(*inputs))
+    # half a second of calls: an idle GPU's clocks are low, and a few short calls do not
+    # raise them (the SM clock is printed after)
+    start, warm = time.perf_counter(), 0
+    while time.perf_counter() - start < 0.5:
+        jax.block_until_ready(f(*inputs))
+        warm += 1
+    clock = sm_clock()
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         with jax.profiler.trace(tmp):
@@ -77,7 +84,10 @@ def main() -> None:
         wall = (time.perf_counter() - start) / args.calls
         path = glob.glob(os.path.join(tmp, "**", "*.xplane.pb"), recursive=True)[0]
         data = jax.profiler.ProfileData.from_file(path)
-    print(f"{args.what} n={int(args.n)}: wall {wall * 1e3:.3f} ms per call ({args.calls} traced)")
+    print(
+        f"{args.what} n={int(args.n)}: wall {wall * 1e3:.3f} ms per call ({args.calls} "
+        f"traced, after {warm} warm-up calls; SM clock {clock} before, {sm_clock()} after)"
+    )
     planes = list(data.planes)
     print("planes:", ", ".join(f"{p.name} ({len(list(p.lines))} lines)" for p in planes))
     for plane in planes:
