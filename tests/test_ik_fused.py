@@ -519,6 +519,25 @@ def test_kernel_options(arm5, monkeypatch):
     np.testing.assert_array_less(np.linalg.norm(tip - target, axis=-1), 2e-4)
 
 
+def test_a_launch_holds_at_most_its_targets():
+    """A launch holds `Settings.launch` targets at every seed count, so a GPU batch is
+    padded to at most that: with one lane a target (restarts=0, 128 targets a block),
+    2048 programs of 8 blocks would hold 2M targets, 320 MB of tiles for any batch."""
+    chosen = Settings()
+    for n_seeds in (1, 2, 5, 17, 33, 100):
+        per = chosen.block // _ik_fused.lanes_of(chosen, n_seeds)
+        assert _ik_fused.launch_targets(chosen, n_seeds) == 1 << 16
+        assert _ik_fused.launch_blocks(chosen, per) * per == 1 << 16
+    gpu = dataclasses.replace(chosen, plan="accelerator", kernel="fused")
+    assert plan.padded(gpu, 1000, 1) == 1 << 16  # restarts=0
+    assert plan.padded(gpu, 70000, 33) == 1 << 17  # restarts=32: two launches
+    # a grid too small for the cap: programs * turns blocks; a cap below one block: one
+    assert _ik_fused.launch_targets(Settings(programs=2, turns=2), 4) == 4 * 32
+    assert _ik_fused.launch_targets(Settings(launch=64), 1) == 128
+    with pytest.raises(jk.JaxkinError, match="^launch: expected"):
+        Settings(launch=0)
+
+
 def test_lanes_per_target():
     """A power of 2 up to the seeds (Triton's block shapes), at most the setting."""
     got = [_ik_fused.lanes_of(Settings(), s) for s in (1, 2, 3, 8, 33, 100)]

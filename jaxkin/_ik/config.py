@@ -53,11 +53,15 @@ class Settings:
         lanes: the fused kernel's lanes per target (a power of 2; fewer where the target
             has fewer seeds): lane l tries seeds l, l + lanes, ..., and no seed above the
             lowest one that converged is tried.
-        programs, turns: the fused kernel's grid and the blocks of targets each program
-            solves in turn, the same at every batch size (so that every batch size
-            launches one compiled kernel): a launch holds `programs * turns` blocks of
-            `block / lanes` targets, a larger batch is launched in turns, and the empty
-            blocks at a launch's end are not solved.
+        programs, turns, launch: the fused kernel's grid, the blocks of targets each
+            program solves in turn, and the most targets a launch holds, the same at
+            every batch size (so that every batch size launches one compiled kernel): a
+            launch holds `programs * turns` blocks of `block / lanes` targets, at most
+            `launch` targets' blocks (`jaxkin._ik.fused.launch_blocks`: 16384 blocks of 4
+            targets at restarts=32, 512 blocks of 128 at restarts=0, whose 2048 programs
+            x 8 turns would hold 2M targets, to which every batch would be padded); a
+            larger batch is launched in turns, and the empty blocks at a launch's end are
+            not solved.
         kernel_file: keep the fused kernel's compile in XLA's kernel file
             (`jaxkin._ik.kernel_cache.xla_options`), so that a new batch size or process
             does not compile it again; False: XLA compiles it with every program.
@@ -81,6 +85,7 @@ class Settings:
     lanes: int = 32
     programs: int = 2048
     turns: int = 8
+    launch: int = 1 << 16
     progress: bool = True
     kernel_file: bool = True
     hoist: bool = False
@@ -93,7 +98,7 @@ class Settings:
         for name in ("progress", "kernel_file", "hoist"):
             if not isinstance(getattr(self, name), bool):
                 raise JaxkinError(f"{name}: expected True or False, got {getattr(self, name)!r}")
-        for name in ("wide", "block", "warps", "lanes", "programs", "turns"):
+        for name in ("wide", "block", "warps", "lanes", "programs", "turns", "launch"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise JaxkinError(f"{name}: expected a positive integer, got {value!r}")

@@ -246,11 +246,17 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
 
 
 def launch_targets(settings, n_seeds) -> int:
-    """The targets of one launch on a GPU: `settings.programs` programs of
-    `settings.turns` blocks, each block `block / lanes` targets (`lanes_of`)."""
-    return (
-        settings.programs * settings.turns * max(1, settings.block // lanes_of(settings, n_seeds))
-    )
+    """The targets of one launch on a GPU: `launch_blocks` blocks of `block / lanes`
+    targets each (`lanes_of`)."""
+    per = max(1, settings.block // lanes_of(settings, n_seeds))
+    return launch_blocks(settings, per) * per
+
+
+def launch_blocks(settings, per) -> int:
+    """The blocks of `per` targets that one launch holds: `settings.programs` programs of
+    `settings.turns` blocks each, but at most `settings.launch` targets' worth (a block of
+    one lane per target holds 128 targets, and the whole grid 2M)."""
+    return max(1, min(settings.programs * settings.turns, settings.launch // per))
 
 
 def lanes_of(settings, n_seeds):
@@ -280,14 +286,14 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     per = max(1, settings.block // lanes)  # targets per program
     need = -(-size // per)  # blocks of targets
     # Every launch has the same shapes and grid: `programs` programs, each solving blocks
-    # b, b + programs, ... of the launch's `programs * turns` (the interpreter has no
-    # launch to keep alike: there they fit the batch). A larger batch is launched in turns
-    # (a loop of the program), and a launch's last blocks may be empty: none solves them.
+    # b, b + programs, ... of the launch's `launch_blocks` (the interpreter has no launch
+    # to keep alike: there they fit the batch). A larger batch is launched in turns (a
+    # loop of the program), and a launch's last blocks may be empty: none solves them.
     programs, turns = settings.programs, settings.turns
     if interpret:
         programs = min(programs, 1 << (need - 1).bit_length())
         turns = min(turns, -(-need // programs))
-    held = programs * turns  # blocks per launch
+    held = min(programs * turns, launch_blocks(settings, per))  # blocks per launch
     launches = max(1, -(-need // held))
     pad = launches * held * per - size
     # each block's targets are rows of one array: the target's entries, q0 and the hash
