@@ -17,8 +17,8 @@ GPU", run 3).
 
 The kernel's arrays are laid out block by block (no stride depends on the batch size),
 and every launch has the same shapes and grid (`Settings.programs` programs, each solving
-`Settings.turns` blocks in turn; a larger batch is launched in turns), so every batch
-size launches the same kernel: one compile of it (XLA keeps its compiled kernels in a
+up to `Settings.turns` blocks in turn, at most `Settings.launch` targets; a larger batch
+is launched in turns), so every batch size launches the same kernel: one compile of it (XLA keeps its compiled kernels in a
 file, `jaxkin._ik.plan.compile_options`).
 
 Everything is written on lists of per-lane arrays (``(targets, lanes)``), so the same

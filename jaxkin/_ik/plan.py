@@ -37,9 +37,9 @@ def padded(settings, size: int, n_seeds: int) -> int | None:
     a batch padded to the next power of two (at least 8; above `POWERS_UP_TO`, the next
     multiple of a quarter of the power of two below), whose extra rows it never takes, so
     that every batch size of a bucket runs one compiled program; the fused GPU kernel a
-    batch padded to its launches (`fused.launch_targets`: 65536 targets for the defaults'
-    33 seeds; every batch up to that shares one program, and the kernel skips the
-    padding's blocks); None (the exact size) elsewhere.
+    batch padded to its launches (`fused.launch_targets`: 65536 targets at the defaults,
+    whatever the seeds; every batch up to that shares one program, and the kernel skips
+    the padding's blocks); None (the exact size) elsewhere.
 
     The answers do not change (a target's seeds come from its index, and its answer does
     not depend on the slots); the padding costs memory and the setup of its rows, not
