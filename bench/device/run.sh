@@ -66,6 +66,14 @@ for SECTION in "$@"; do
         run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
         ;;
+    next19)  # after run 4, in one short call: where 2000's time goes (the jitted call
+        # and the top-level one), new batch sizes through the padding, the lanes, fk's copy row
+        run profile-ik python3 device/profile.py ik --n 2000
+        run profile-ik-top python3 device/profile.py ik --n 2000 --top-level
+        run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
+            --runs 3 --lanes 8,16
+        run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
+        ;;
     tiny19)  # the least of short19, for a call of under four minutes
         run compile python3 device/compile.py --sizes 2000,2001 --steady 2000 --runs 3
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
