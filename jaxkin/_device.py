@@ -4,10 +4,11 @@ on: `jaxkin._fk_fused` (fk) and `jaxkin._ik.fused` (IK)."""
 from __future__ import annotations
 
 import functools
+import importlib
 import warnings
 
 import jax
-import jax.numpy as jnp
+import numpy as np
 from jax._src import core as jax_core
 
 #: why the kernels are off for this process (`give_up`), or None
@@ -57,6 +58,28 @@ def triton() -> bool:
     return True
 
 
+def kernels_chosen(chosen: bool) -> bool:
+    """`chosen`, after loading Pallas where it is (`load_pallas`): asked before a program
+    whose trace may build a kernel."""
+    if chosen:
+        load_pallas()
+    return chosen
+
+
+@functools.cache
+def load_pallas() -> None:
+    """Import Pallas and the module of its fuser, which register states of JAX's tracing
+    context (jax 0.12: two in `jax._src.pallas.core`, one in the fuser's `fusible`). Where
+    a kernel's trace imported them, the context that JAX's jit caches are keyed by
+    changed under the programs traced before, so the next call of each traced and
+    compiled it again (on jax 0.12.1, a padded batch of another size)."""
+    for name in ("jax.experimental.pallas", "jax._src.pallas.fuser"):
+        try:
+            importlib.import_module(name)
+        except ImportError:  # pragma: no cover - a jax without Pallas or its fuser
+            pass
+
+
 def top_level() -> bool:
     """Whether no JAX transformation is tracing: a call here compiles and runs its own
     program (and may carry compile options, which JAX refuses on a nested one)."""
@@ -74,8 +97,8 @@ def scalar(value, dtype):
 
 @functools.lru_cache(maxsize=256)
 def _scalar(value, dtype, device):
-    with jax.ensure_compile_time_eval():
-        return jnp.asarray(value, dtype)
+    with jax.ensure_compile_time_eval():  # a copy, no operation to compile
+        return jax.device_put(np.asarray(value, dtype))
 
 
 def kernel_or_xla(call, stacklevel: int = 2):

@@ -55,7 +55,9 @@ def applies(chain, q) -> bool:
     choice = _choice()
     if choice == "xla" or (choice != "fused" and not _device.fused_kernels()):
         return False  # the device first: the cheapest test, and the CPU's answer
-    return _chain_fits(chain) and _dtype(chain, q) in (jnp.float32, jnp.float64)
+    return _device.kernels_chosen(
+        _chain_fits(chain) and _dtype(chain, q) in (jnp.float32, jnp.float64)
+    )
 
 
 def by_default() -> bool:

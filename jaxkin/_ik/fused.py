@@ -18,8 +18,8 @@ GPU", run 3).
 The kernel's arrays are laid out block by block (no stride depends on the batch size),
 and every launch has the same shapes and grid (`Settings.programs` programs, each solving
 up to `Settings.turns` blocks in turn, at most `Settings.launch` targets; a larger batch
-is launched in turns), so every batch size launches the same kernel: one compile of it (XLA keeps its compiled kernels in a
-file, `jaxkin._ik.plan.compile_options`).
+is launched in turns), so every batch size launches the same kernel: one compile of it
+(XLA keeps its compiled kernels in a file, `jaxkin._ik.plan.compile_options`).
 
 Everything is written on lists of per-lane arrays (``(targets, lanes)``), so the same
 functions run inside the kernel and, for the tests, as plain jax code on whole batches.
@@ -384,4 +384,4 @@ def available(method, fixed_step, chain, kernel=None) -> bool:
     backend supports (compute capability 8.0, Ampere, or newer)."""
     if method != "lm" or fixed_step or not isinstance(chain, SpatialChain) or kernel == "xla":
         return False
-    return kernel == "fused" or _device.fused_kernels()
+    return _device.kernels_chosen(kernel == "fused" or _device.fused_kernels())
