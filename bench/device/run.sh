@@ -74,12 +74,6 @@ for SECTION in "$@"; do
             --runs 3 --lanes 8,16
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
         ;;
-    last19)  # the least of next19 (about 2.5 minutes): the profiles at 2000, new sizes
-        run profile-ik python3 device/profile.py ik --n 2000
-        run profile-ik-top python3 device/profile.py ik --n 2000 --top-level
-        run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000 --runs 3 \
-            --lanes 16
-        ;;
     prof19)  # the least call that says where 2000's time goes (about 1.5 minutes)
         run profile-ik python3 device/profile.py ik --n 2000
         run profile-ik-top python3 device/profile.py ik --n 2000 --top-level
