@@ -76,7 +76,7 @@ def load_pallas() -> None:
     for name in ("jax.experimental.pallas", "jax._src.pallas.fuser"):
         try:
             importlib.import_module(name)
-        except ImportError:  # pragma: no cover - a jax without Pallas or its fuser
+        except Exception:  # pragma: no cover - a jax without them: only a retrace at stake
             pass
 
 
