@@ -295,6 +295,7 @@ def ik(
     use_fused = plain and fused.available(method, fixed_step, chain, chosen.kernel)
     size = int(np.prod(batch, dtype=np.int64))
     top = _device.top_level()
+    task_rows = per_ee * int(np.prod(chain.ee_shape, dtype=int))  # the residual's rows
     scalar = _device.scalar
     args = (
         key, scalar(tol_pos, dt), scalar(tol_rot, dt), scalar(max_iters, np.int32),
@@ -302,8 +303,7 @@ def ik(
     )  # fmt: skip
 
     def solve(use_fused):
-        rows = per_ee * int(np.prod(chain.ee_shape, dtype=int))
-        settings = config.resolve(chosen, use_fused, rows)
+        settings = config.resolve(chosen, use_fused, task_rows)
         opts = Options(method, kind, restarts, bool(limits), fixed_step, settings)
         rows = plan.padded(settings, size, restarts + 1) if top and chunk_size is None else None
         if rows is not None and jax.device_count() > 1:
