@@ -322,3 +322,14 @@ def sm_clock() -> str:
         return out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return ""
+
+
+def warm_up(call: Callable[[], object], seconds: float = 0.5) -> int:
+    """Calls `call` (waited for) for `seconds`; returns how many times. An idle GPU's
+    clocks are low (345 MHz against 1980 on an H200), and a few short calls do not raise
+    them."""
+    start, calls = time.perf_counter(), 0
+    while time.perf_counter() - start < seconds:
+        jax.block_until_ready(call())
+        calls += 1
+    return calls

@@ -27,7 +27,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "peers"))
-from _common import environment, panda_urdf, sm_clock  # noqa: E402
+from _common import environment, panda_urdf, sm_clock, warm_up  # noqa: E402
 from bench_ik import judge  # noqa: E402
 from run_peers import UrdfChain  # noqa: E402
 
@@ -158,12 +158,7 @@ def steady_row(chain, targets, q0, ref, limits, runs, chosen):
     start = time.perf_counter()
     jax.block_until_ready(jk.ik(chain, t, q, restarts=32).q)
     first = time.perf_counter() - start
-    # half a second of calls first: an idle GPU's clocks are low (345 MHz against 1980 on
-    # an H200), and a few short calls do not raise them
-    start, warm = time.perf_counter(), 0
-    while time.perf_counter() - start < 0.5:
-        jax.block_until_ready(jk.ik(chain, t, q, restarts=32).q)
-        warm += 1
+    warm = warm_up(lambda: jk.ik(chain, t, q, restarts=32).q)  # the clocks up
     clock = sm_clock()
     times = []
     for _ in range(runs):

@@ -27,7 +27,13 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "peers"))
-from _common import add_unroll_option, apply_unroll_option, panda_urdf, sm_clock  # noqa: E402
+from _common import (  # noqa: E402
+    add_unroll_option,
+    apply_unroll_option,
+    panda_urdf,
+    sm_clock,
+    warm_up,
+)
 from run_peers import UrdfChain  # noqa: E402
 
 import jaxkin as jk  # noqa: E402
@@ -69,12 +75,7 @@ def main() -> None:
     f, inputs = make(args, int(args.n), args.restarts, args.max_iters)
     for _ in range(3):
         jax.block_until_ready(f(*inputs))
-    # half a second of calls: an idle GPU's clocks are low, and a few short calls do not
-    # raise them (the SM clock is printed after)
-    start, warm = time.perf_counter(), 0
-    while time.perf_counter() - start < 0.5:
-        jax.block_until_ready(f(*inputs))
-        warm += 1
+    warm = warm_up(lambda: f(*inputs))  # the clocks up (the SM clock is printed after)
     clock = sm_clock()
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
