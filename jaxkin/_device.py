@@ -91,7 +91,7 @@ def scalar(value, dtype):
     """`jnp.asarray(value, dtype)` for a Python number, made once per value, dtype and
     default device and kept (concrete also under a trace): a call's scalar arguments
     then cost no operation and no copy to the device (four eager conversions took ~0.3 ms
-    of a 2.9 ms `jk.ik` of 8 targets on a 2-core Xeon)."""
+    of a 2.9 ms `jk.ik` of 8 targets on a 2-core AMD EPYC)."""
     return _scalar(value, dtype, jax.config.jax_default_device)
 
 

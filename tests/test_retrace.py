@@ -144,7 +144,7 @@ def test_batch_sizes_of_a_bucket_share_the_solver():
 def test_top_level_ik_runs_no_eager_op(arm5, monkeypatch):
     """A warm top-level `jk.ik` on JAX arrays dispatches only its compiled programs: no
     operation runs op by op (each costs a dispatch, and on a GPU a copy; four scalar
-    conversions were ~0.3 ms of a 2.9 ms solve of 8 targets on a 2-core Xeon)."""
+    conversions were ~0.3 ms of a 2.9 ms solve of 8 targets on a 2-core AMD EPYC)."""
     rng = np.random.default_rng(4)
     q = jnp.asarray(rng.uniform(-1, 1, (4, arm5.dof)), jnp.float32)
     target, q0 = jk.end_effector(arm5, q), q[::-1]
