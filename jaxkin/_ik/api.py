@@ -15,7 +15,7 @@ from .. import _device
 from .. import _validate as v
 from .._errors import JaxkinError
 from .._model.chain import check_chain
-from . import config, fused, plan
+from . import checks, config, fused, plan
 from .parts import solve_parts
 from .residual import Goal, within
 from .result import IKResult
@@ -267,12 +267,11 @@ def ik(
         raise JaxkinError(f"method: expected one of {METHODS}, got {method!r}")
     target = v.as_float(target, "target")
     kind, tail = chain.target_kind(target)
-    chain.check_target(target, kind)
     batch = target.shape[: target.ndim - tail]
     if q0 is not None:
         q0 = v.joint_config(chain, q0, "q0")
-        v.check_finite(q0, "q0")
         batch = _broadcast(batch, q0.shape[:-1])
+    finish_checks = checks.start(chain, target, kind, q0)  # rigid poses, a finite q0
     restarts = _positive_int(restarts, "restarts", minimum=0)
     max_iters = _parse_max_iters(max_iters, method, restarts)
     if chunk_size is not None:
@@ -322,8 +321,11 @@ def ik(
         return _unpad(flat, size=size, batch=batch)
 
     if use_fused and top and chosen.kernel is None:  # the kernel by default
-        return _device.kernel_or_xla(solve, stacklevel=2)  # warns at jk.ik's caller
-    return solve(use_fused)
+        result = _device.kernel_or_xla(solve, stacklevel=2)  # warns at jk.ik's caller
+    else:
+        result = solve(use_fused)
+    finish_checks()  # an accelerator's checks, read while the solve runs
+    return result
 
 
 def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active,

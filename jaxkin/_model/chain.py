@@ -139,6 +139,16 @@ class Chain:
     def check_target(self, target, kind: str, name: str = "target") -> None:
         """Host-side checks of concrete targets beyond their shape (default: none)."""
 
+    def target_stats(self, target, kind: str):
+        """`check_target`'s checks as a few numbers, traced: a (k,) array for
+        `judge_target_stats`, or None where there is nothing to check. A check of
+        targets on an accelerator computes them there, and only they come to the host."""
+        return None
+
+    def judge_target_stats(self, stats, kind: str, dtype, name: str = "target") -> None:
+        """Raise as `check_target` would, from `target_stats` (a NumPy array) of targets
+        of `dtype`."""
+
     def target_error(self, kind: str, target, pose):
         """The residual rows e (..., m) = target - pose, whose derivative along q is
         ``-task_jacobian(kind, jacobian)``: per end effector (in the order of `ee_shape`)

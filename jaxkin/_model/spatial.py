@@ -134,6 +134,13 @@ class SpatialChain(Chain):
         if kind == "pose":
             check_rigid(target, name)
 
+    def target_stats(self, target, kind):
+        return rigid_stats(target) if kind == "pose" else None
+
+    def judge_target_stats(self, stats, kind, dtype, name="target"):
+        if kind == "pose":
+            judge_rigid(stats, dtype, name)
+
     def target_error(self, kind, target, pose):
         return pose_error(kind, target, pose)
 
@@ -233,8 +240,14 @@ def check_rigid(target, name):
         # a pose with a NaN or an infinity has a sum that is not finite (float64: no overflow)
         finite = np.isfinite(rows.sum(0, dtype=np.float64))
         stats = _rigid_stats(rows, None if finite.all() else finite, np)
-    ortho, last, det = (float(x) for x in stats)
-    tol = 1e-3 if np.dtype(target.dtype).itemsize < 8 else 1e-6
+    judge_rigid(stats, target.dtype, name)
+
+
+def judge_rigid(stats, dtype, name):
+    """Raise unless `stats` ((3,): `_rigid_stats` of targets of `dtype`) are a rigid
+    transform's, within the dtype's tolerance."""
+    ortho, last, det = (float(x) for x in np.asarray(stats, np.float64))
+    tol = 1e-3 if np.dtype(dtype).itemsize < 8 else 1e-6
     if ortho > tol or last > tol or det < 0:
         raise JaxkinError(
             f"{name}: expected (..., 4, 4) rigid transforms (an orthonormal rotation with "
@@ -263,11 +276,14 @@ def _rigid_stats(rows, finite, xp):
     return xp.stack([xp.max(xp.stack(ortho)), last, xp.min(det)])
 
 
-@jax.jit
-def _device_rigid_stats(target):
-    """`_rigid_stats` of (..., 4, 4) targets, where they lie."""
+def rigid_stats(target):
+    """`_rigid_stats` of (..., 4, 4) float targets, traced (NaN or inf poses left out)."""
     t = target.reshape(-1, 16)
     return _rigid_stats(t.T, jnp.all(jnp.isfinite(t), 1), jnp)
+
+
+#: `rigid_stats` where the targets lie
+_device_rigid_stats = jax.jit(rigid_stats)
 
 
 def _on_cpu(x) -> bool:

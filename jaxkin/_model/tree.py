@@ -36,9 +36,11 @@ from .spatial import (
     check_rigid,
     interpolate,
     joint_constants_of,
+    judge_rigid,
     path_tangent,
     pose_error,
     pose_rows,
+    rigid_stats,
     scan_unroll,
     twist_rows,
 )
@@ -276,6 +278,13 @@ class SpatialTree(Chain):
     def check_target(self, target, kind, name="target"):
         if kind == "pose":
             check_rigid(target, name)
+
+    def target_stats(self, target, kind):
+        return rigid_stats(target) if kind == "pose" else None
+
+    def judge_target_stats(self, stats, kind, dtype, name="target"):
+        if kind == "pose":
+            judge_rigid(stats, dtype, name)
 
     def target_error(self, kind, target, pose):
         e = pose_error(kind, target, pose)  # (..., k, m)
