@@ -541,8 +541,8 @@ def test_a_launch_holds_at_most_its_targets():
 def test_lanes_per_target():
     """A power of 2 up to the seeds (Triton's block shapes), at most the setting."""
     got = [_ik_fused.lanes_of(Settings(), s) for s in (1, 2, 3, 8, 33, 100)]
-    assert got == [1, 2, 4, 8, 32, 32]
-    assert _ik_fused.lanes_of(Settings(lanes=8), 33) == 8
+    assert got == [1, 2, 4, 8, 8, 8]
+    assert _ik_fused.lanes_of(Settings(lanes=32), 33) == 32
     for bad in (3, 0, True):
         with pytest.raises(jk.JaxkinError, match="lanes"):
             Settings(lanes=bad)

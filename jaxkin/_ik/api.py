@@ -211,7 +211,7 @@ def ik(
     ``jax.jit`` for the same effect.
 
     **On a GPU:** LM on a spatial chain runs as one fused kernel (`jaxkin._ik.fused`):
-    a target's seeds run side by side on 32 lanes and stop at the lowest seed that
+    a target's seeds run side by side on 8 lanes and stop at the lowest seed that
     converges, which is the answer (as on a CPU), so `iterations` counts the work of all
     lanes. Every batch size launches the same kernel (a large batch in turns), which XLA
     compiles once and keeps in a file: beside JAX's persistent compilation cache

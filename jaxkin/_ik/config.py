@@ -52,7 +52,9 @@ class Settings:
         block, warps: lanes (GPU threads) per fused kernel program and its warps.
         lanes: the fused kernel's lanes per target (a power of 2; fewer where the target
             has fewer seeds): lane l tries seeds l, l + lanes, ..., and no seed above the
-            lowest one that converged is tried.
+            lowest one that converged is tried. 8 (an H100, Panda, restarts=32: a batch of
+            1e6 in 50 against 113 ms at 32 lanes, a third of the iterations; 2000 in the
+            same 0.5 ms; bench/README.md, run 5).
         programs, turns, launch: the fused kernel's grid, the blocks of targets each
             program solves in turn, and the most targets a launch holds, the same at
             every batch size (so that every batch size launches one compiled kernel): a
@@ -82,7 +84,7 @@ class Settings:
     kernel: str | None = None
     block: int = 128
     warps: int = 4
-    lanes: int = 32
+    lanes: int = 8
     programs: int = 2048
     turns: int = 8
     launch: int = 1 << 16
