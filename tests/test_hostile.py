@@ -440,12 +440,15 @@ def test_rigid_check_where_the_targets_lie(arm5_pose, defect, monkeypatch):
         spatial.check_rigid(jnp.asarray(poses), "target")
 
 
-@pytest.mark.parametrize("defect", [None, "nan-pose", "scaled", "nan-q0"])
-def test_ik_checks_accelerator_arrays_where_they_lie(arm5_pose, defect, monkeypatch):
-    """jk.ik checks arrays on an accelerator by one small program whose numbers it reads
-    after the solve is dispatched (`jaxkin._ik.checks`): forced here on the CPU, it
-    refuses what the host checks refuse, with their messages, and never runs them on
-    good data."""
+@pytest.mark.parametrize(
+    "defect, chunk",
+    [(None, None), ("nan-pose", None), ("scaled", None), ("nan-q0", None), ("scaled", 2)],
+)
+def test_ik_checks_accelerator_arrays_where_they_lie(arm5_pose, defect, chunk, monkeypatch):
+    """jk.ik checks arrays on an accelerator where they lie, its numbers read after the
+    solve is dispatched (`jaxkin._ik.checks`), from the program that pads the batch or
+    (with `chunk_size`, no padding) one of their own: forced here on the CPU, it refuses
+    what the host checks refuse, with their messages, and never runs the pose's."""
     from jaxkin._ik import checks
     from jaxkin._model import spatial
 
@@ -458,18 +461,15 @@ def test_ik_checks_accelerator_arrays_where_they_lie(arm5_pose, defect, monkeypa
         poses[1, :3, :3] *= 1.01
     elif defect == "nan-q0":
         q0[1, 2] = np.nan
-    ran, stats = [], checks._stats
     monkeypatch.setattr(checks, "_on_accelerator", lambda x: isinstance(x, jax.Array))
-    monkeypatch.setattr(checks, "_stats", lambda *a, **k: ran.append(1) or stats(*a, **k))
     monkeypatch.setattr(spatial, "check_rigid", lambda *a: pytest.fail("a host check"))
     t, q = jnp.asarray(poses), jnp.asarray(q0)
     if defect in ("scaled", "nan-q0"):
         which = "target" if defect == "scaled" else "q0"
         with raises(which, "rotation" if defect == "scaled" else "finite"):
-            jk.ik(chain, t, q, **IK)
+            jk.ik(chain, t, q, chunk_size=chunk, **IK)
         return
-    res = jk.ik(chain, t, q, **IK)
-    assert ran == [1]
+    res = jk.ik(chain, t, q, chunk_size=chunk, **IK)
     assert bool(res.success[0]) and bool(res.success[1]) == (defect is None)
 
 

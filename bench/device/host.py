@@ -67,8 +67,8 @@ def clock_parts():
     except ImportError:  # before them
         checks = None
     if checks is not None:
-        begin = checks.start
-        checks.start = lambda *a: _clocked("checks: the rest", _clocked("checks: start", begin)(*a))
+        checks.start = _clocked("checks: start", checks.start)
+        checks.Pending.finish = _clocked("checks: finish", checks.Pending.finish)
     program = api._program
     api._program = lambda options: _clocked("_run (solve)", program(options))
     jk_ik = api.ik

@@ -271,7 +271,7 @@ def ik(
     if q0 is not None:
         q0 = v.joint_config(chain, q0, "q0")
         batch = _broadcast(batch, q0.shape[:-1])
-    finish_checks = checks.start(chain, target, kind, q0)  # rigid poses, a finite q0
+    pending = checks.start(chain, target, kind, q0)  # rigid poses, a finite q0
     restarts = _positive_int(restarts, "restarts", minimum=0)
     max_iters = _parse_max_iters(max_iters, method, restarts)
     if chunk_size is not None:
@@ -310,11 +310,21 @@ def ik(
         options = plan.compile_options(settings, rows or min(size, chunk_size or size))
         run = _program(options if top else ())
         if rows is None:
+            pending.dispatch()  # the checks' program, ahead of the solve
             return run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
                        batch=batch, tail=tail)  # fmt: skip
-        # a bucket's program: the batch flattened and padded to `rows`, solved, then sliced
-        flat_t, flat_q, flat_w = _flatten(
-            chain, target, q0, weights, dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows
+        # a bucket's program: the batch flattened and padded to `rows` (and the checks'
+        # numbers), solved, then sliced
+        (flat_t, flat_q, flat_w), pending.stats = _flatten(
+            chain,
+            target,
+            q0,
+            weights,
+            dtype=np.dtype(dt),
+            batch=batch,
+            tail=tail,
+            rows=rows,
+            check=pending.spec,
         )
         flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
                    chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
@@ -324,7 +334,7 @@ def ik(
         result = _device.kernel_or_xla(solve, stacklevel=2)  # warns at jk.ik's caller
     else:
         result = solve(use_fused)
-    finish_checks()  # an accelerator's checks, read while the solve runs
+    pending.finish()  # an accelerator's checks, read while the solve runs
     return result
 
 
@@ -389,8 +399,13 @@ def _flat_rows(chain, target, q0, weights, *, dtype, batch, tail, rows):
     return pad(flat_t), pad(flat_q), pad(flat_w)
 
 
-#: `_flat_rows` as a program of its own, for a padded solve
-_flatten = jax.jit(_flat_rows, static_argnames=("dtype", "batch", "tail", "rows"))
+@functools.partial(jax.jit, static_argnames=("dtype", "batch", "tail", "rows", "check"))
+def _flatten(chain, target, q0, weights, *, dtype, batch, tail, rows, check):
+    """`_flat_rows` as a program of its own, for a padded solve, and the `checks.stats`
+    of the same arguments for `check` (a `checks.Pending.spec`; None: none), one program
+    fewer to launch."""
+    flat = _flat_rows(chain, target, q0, weights, dtype=dtype, batch=batch, tail=tail, rows=rows)
+    return flat, (None if check is None else checks.stats(chain, target, q0, check))
 
 
 @functools.partial(jax.jit, static_argnames=("size", "batch"))

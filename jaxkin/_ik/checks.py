@@ -2,16 +2,16 @@
 made so that a call on an accelerator does not wait on them.
 
 Host data (NumPy, a JAX array on the CPU) is checked on the host at once. Arrays on an
-accelerator are checked where they lie, by one small program whose few numbers are read
-only after the solve has been dispatched: the copy then waits for that program alone,
-while the solve runs. (Each check copied its numbers back before the solve: two waits of
-~0.3 ms each in a 1.8 ms `jk.ik` of 2000 Panda poses on an H100.) A failed check raises
-the same `JaxkinError` either way; the solve dispatched before it is dropped.
+accelerator are checked where they lie: their few numbers (`stats`) come from the
+program that pads the batch (`jaxkin._ik.api._flatten`), or from one of their own ahead
+of an unpadded solve, and are read only after the solve has been dispatched, so the
+copy waits for that small program alone while the solve runs. (Each check copied its
+numbers back before the solve: two waits of ~0.3 ms each in a 1.8 ms `jk.ik` of 2000
+Panda poses on an H100.) A failed check raises the same `JaxkinError` either way; the
+solve dispatched before it is dropped.
 """
 
 from __future__ import annotations
-
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -20,32 +20,46 @@ import numpy as np
 from .. import _validate as v
 
 
-def start(chain, target, kind, q0):
-    """Check `target` (of `kind`) and `q0` (or None): host data now; returns a callable
-    that finishes the checks of arrays on an accelerator (raises the first that fails),
-    to be called once the solve is dispatched."""
+class Pending:
+    """The checks left for `finish`: `spec` (static: the target's kind, whether the
+    target and q0 are checked here) or None where none is left; `stats`, once a program
+    has computed them."""
+
+    def __init__(self, chain, target, kind, q0, on_t, on_q):
+        self.chain, self.target, self.q0 = chain, target, q0
+        self.spec = (kind, on_t, on_q) if on_t or on_q else None
+        self.stats = None
+
+    def dispatch(self):
+        """`stats` by a program of their own (ahead of a solve that does not pad)."""
+        if self.spec is not None and self.stats is None:
+            _, on_t, on_q = self.spec
+            t, q = (self.target if on_t else None), (self.q0 if on_q else None)
+            self.stats = _stats(self.chain, t, q, spec=self.spec)
+
+    def finish(self):
+        """Read `stats` (the one copy to the host) and raise the first check that fails."""
+        if self.spec is None:
+            return
+        self.dispatch()
+        kind, on_t, on_q = self.spec
+        got = np.asarray(self.stats, np.float64)
+        if on_t and got.size > 1:  # the target's stats
+            self.chain.judge_target_stats(got[:-1], kind, self.target.dtype)
+        if on_q and not got[-1]:
+            v.check_finite(np.asarray(self.q0), "q0")  # the offending values, for the message
+
+
+def start(chain, target, kind, q0) -> Pending:
+    """Check `target` (of `kind`) and `q0` (or None): host data now; returns the checks
+    of arrays on an accelerator, for `Pending.finish` once the solve is dispatched."""
     on_t = _on_accelerator(target)
     on_q = q0 is not None and _on_accelerator(q0)
     if not on_t:
         chain.check_target(target, kind)
     if q0 is not None and not on_q:
         v.check_finite(q0, "q0")
-    if not (on_t or on_q):
-        return _done
-    stats = _stats(chain, target if on_t else None, q0 if on_q else None, kind=kind)
-
-    def finish():
-        got = np.asarray(stats, np.float64)  # the one copy to the host
-        if got.size > 1:  # the target's stats
-            chain.judge_target_stats(got[:-1], kind, target.dtype)
-        if on_q and not got[-1]:
-            v.check_finite(np.asarray(q0), "q0")  # the offending values, for the message
-
-    return finish
-
-
-def _done():
-    pass
+    return Pending(chain, target, kind, q0, on_t, on_q)
 
 
 def _on_accelerator(x) -> bool:
@@ -59,12 +73,16 @@ def _on_accelerator(x) -> bool:
     )
 
 
-@functools.partial(jax.jit, static_argnames=("kind",))
-def _stats(chain, target, q0, *, kind):
-    """(k + 1,) float32: the chain's `target_stats` of `target` (none where it is None or
-    the chain has none for `kind`), then whether every entry of `q0` is finite (1 where it
-    is None)."""
-    stats = None if target is None else chain.target_stats(target, kind)
-    parts = [] if stats is None else [stats.astype(jnp.float32)]
-    finite = jnp.ones(()) if q0 is None else jnp.all(jnp.isfinite(q0)).astype(jnp.float32)
+def stats(chain, target, q0, spec):
+    """(k + 1,) float32, traced: the chain's `target_stats` of `target` where `spec` (a
+    `Pending.spec`) checks it (none where the chain has none for its kind), then whether
+    every entry of `q0` is finite (1 where `spec` does not check q0)."""
+    kind, on_t, on_q = spec
+    found = chain.target_stats(target, kind) if on_t else None
+    parts = [] if found is None else [found.astype(jnp.float32)]
+    finite = jnp.all(jnp.isfinite(q0)).astype(jnp.float32) if on_q else jnp.ones(())
     return jnp.concatenate(parts + [finite[None]])
+
+
+#: `stats` as a program of its own
+_stats = jax.jit(stats, static_argnames=("spec",))
