@@ -16,6 +16,7 @@ if [ -d .whl ]; then
     export PYTHONPATH=/tmp/site:$PWD
 fi
 export JAXKIN_PANDA_URDF=$PWD/.gpu/panda.urdf PYTHONUNBUFFERED=1
+ROOT=$PWD
 cd bench
 PEER="--peers ptk --ptk-device cuda --ptk-dtype float32 --ptk-retries 10,32 --peers-python python3"
 # the Panda only (no UR5 file travels), no first-call processes, no default tuned rows: each
@@ -72,6 +73,25 @@ for SECTION in "$@"; do
         run profile-ik-top python3 device/profile.py ik --n 2000 --top-level
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
             --runs 3 --lanes 8,16
+        run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
+        ;;
+    ab19)  # the host's share of a top-level call: this checkout against .base (the commit
+        # before the change measured; PYTHONPATH picks the package), in turns
+        for v in new base new base; do
+            P=$ROOT; [ "$v" = base ] && P=$ROOT/.base
+            run host-$v env PYTHONPATH=/tmp/site:$P python3 device/host.py --n 2000 --top 12 \
+                --lanes 8,32 --profile-calls 100
+        done
+        ;;
+    goal19)  # issue 19's goals at the defaults: first calls, a new process on the cache, the
+        # steady rows judged by an fk not jaxkin's, and the peer in the same run
+        run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
+            --runs 3 --cache-dir /tmp/jaxkin-cache
+        run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
+        run goal $IK --n 2000,1e6 --jitted $PEER
+        ;;
+    steady19)  # the headline at 2000 beside the peer, and fk at 1e7 against the copy row
+        run goal $IK --n 2000 --jitted $PEER
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
         ;;
     prof19)  # the least call that says where 2000's time goes (about 1.5 minutes)
