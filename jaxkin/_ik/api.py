@@ -315,17 +315,11 @@ def ik(
                        batch=batch, tail=tail)  # fmt: skip
         # a bucket's program: the batch flattened and padded to `rows` (and the checks'
         # numbers), solved, then sliced
-        (flat_t, flat_q, flat_w), pending.stats = _flatten(
-            chain,
-            target,
-            q0,
-            weights,
-            dtype=np.dtype(dt),
-            batch=batch,
-            tail=tail,
-            rows=rows,
+        (flat_t, flat_q, flat_w), stats = _flatten(
+            chain, target, q0, weights, dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows,
             check=pending.spec,
-        )
+        )  # fmt: skip
+        pending.found(stats)
         flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
                    chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
         return _unpad(flat, size=size, batch=batch)
