@@ -284,7 +284,9 @@ def section_throughput(args):
     }
     # where the GPU kernel serves these (jaxkin._fk_fused), XLA's program beside it, and
     # variants of the kernel: storing entry by entry (strided stores) instead of in tiles,
-    # and a spatial chain's joints unrolled instead of a loop
+    # a spatial chain's joints unrolled instead of a loop, and larger programs (fewer of
+    # them: planar 3R's 1e7 items took 78125 programs of 128 items, each a few loads, a
+    # few sines and 12 stores)
     kernel = lambda arm, q: _fk_fused.run(arm, q, "frames")  # noqa: E731
     xla = {
         "fk (all frames), XLA": lambda arm, q: arm._frames(q),
@@ -292,8 +294,17 @@ def section_throughput(args):
         "jacobian (ee), XLA": lambda arm, q: arm._jacobians(q)[..., -1, :, :],
         "fk (all frames), entry stores": kernel,
         "fk (all frames), joints unrolled": kernel,
+        "fk (all frames), 512 items a program": kernel,
+        "fk (all frames), 512 items on 16 warps": kernel,
+        "fk (all frames), 1024 items on 8 warps": kernel,
     }
-    variants = {"entry stores": {"TILE": 1}, "joints unrolled": {"LOOP": False}}
+    variants = {
+        "entry stores": {"TILE": 1},
+        "joints unrolled": {"LOOP": False},
+        "512 items a program": {"BLOCK": 512},
+        "512 items on 16 warps": {"BLOCK": 512, "WARPS": 16},
+        "1024 items on 8 warps": {"BLOCK": 1024, "WARPS": 8},
+    }
     rows = []
     for model, arm in models.items():
         fused = _fk_fused.applies(arm, jnp.zeros((1, arm.dof), jnp.float32))
@@ -305,6 +316,11 @@ def section_throughput(args):
                 vars(_fk_fused).update(changes)  # read when the kernel is traced
                 try:
                     t = time_jit(f, arm, q, runs=args.runs)
+                except Exception as exc:  # a variant that does not build: say so, go on
+                    if not changes:
+                        raise
+                    print(f"{model} | {fname} | {batch:g} | failed: {exc!r:.200}", flush=True)
+                    continue
                 finally:
                     vars(_fk_fused).update(kept)
                 err = fk_error(arm, q[:1000]) if fname.startswith("fk") else None

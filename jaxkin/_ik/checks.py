@@ -39,8 +39,9 @@ class Pending:
 
     def found(self, stats):
         """Keep `stats` (from the padding's program, or None there), its copy to the host
-        started now: `finish` then waits for the copy alone, not for its start (0.35 ms of
-        a 0.9 ms `jk.ik` of 2000 Panda poses on an H200, after the solve's launch)."""
+        started now, so that `finish` finds it done or nearly (it waited 0.59 to 0.69 ms
+        where the copy started there, 0.12 to 0.20 ms so, in a `jk.ik` of 2000 Panda
+        poses on an H100; bench/README.md, run 7)."""
         self.stats = stats
         if stats is not None:
             stats.copy_to_host_async()
