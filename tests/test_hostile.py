@@ -16,6 +16,8 @@ name, or a documented result, checked against an independent reference:
 The tables share a few shapes, so the jitted functions compile once per chain.
 """
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -471,6 +473,25 @@ def test_ik_checks_accelerator_arrays_where_they_lie(arm5_pose, defect, chunk, m
         return
     res = jk.ik(chain, t, q, chunk_size=chunk, **IK)
     assert bool(res.success[0]) and bool(res.success[1]) == (defect is None)
+
+
+def test_ik_checks_a_trees_poses_where_they_lie(monkeypatch):
+    """A tree's pose targets (..., k, 4, 4) on an accelerator are checked there too
+    (`SpatialTree.target_stats`): a scaled rotation of one end effector is refused with the
+    host check's message, good poses are solved, and the host check never runs."""
+    from jaxkin._ik import checks
+    from jaxkin._model import tree as tree_module
+
+    tree = jk.load(os.path.join(MODELS, "tree.xml"), ee=["l_tool", "r_hand"])
+    lo, hi = np.asarray(tree.limits).T
+    poses = np.array(jk.end_effector(tree, np.stack([lo + 0.4 * (hi - lo)] * 2)))
+    monkeypatch.setattr(checks, "_on_accelerator", lambda x: isinstance(x, jax.Array))
+    monkeypatch.setattr(tree_module, "check_rigid", lambda *a: pytest.fail("a host check"))
+    res = jk.ik(tree, jnp.asarray(poses), **IK)
+    assert res.q.shape == (2, tree.dof) and np.all(np.asarray(res.success))
+    poses[1, 0, :3, :3] *= 1.01
+    with raises("target", "rotation"):
+        jk.ik(tree, jnp.asarray(poses), **IK)
 
 
 # -- jk.analytic -----------------------------------------------------------------------
