@@ -418,6 +418,29 @@ def test_ik_refuses_a_pose_that_is_not_rigid(arm5_pose, defect):
         jk.ik(chain, np.stack([pose, bad]), **IK)
 
 
+def test_rigid_stats_of_a_small_batch_match_the_rows():
+    """A small host batch's stats (`_small_stats`: matrix products) are those of the
+    rows (`_rigid_stats`: column dot products and a triple product), NaN poses left out,
+    on rigid, scaled, shifted and reflected poses."""
+    from jaxkin._model import spatial
+
+    rng = np.random.default_rng(3)
+    rot, _ = np.linalg.qr(rng.normal(size=(6, 3, 3)))
+    rot *= np.sign(np.linalg.det(rot))[:, None, None]  # det +1
+    poses = np.tile(np.eye(4), (6, 1, 1))
+    poses[:, :3, :3], poses[:, :3, 3] = rot, rng.normal(size=(6, 3))
+    poses[1, :3, :3] *= 1.02
+    poses[2, 3, 1] = 0.03
+    poses[3, :3, :3] = np.diag([1.0, -1.0, 1.0]) @ poses[3, :3, :3]
+    poses[4, 0, 0] = np.nan
+    for sel in ([0], [0, 1], [0, 2], [0, 3], [0, 4], [0, 1, 2, 3, 4, 5]):
+        rows = np.ascontiguousarray(poses[sel].reshape(-1, 16).T)
+        finite = np.isfinite(rows.sum(0))
+        want = spatial._rigid_stats(rows, None if finite.all() else finite, np)
+        got = spatial._small_stats(poses[sel])
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("defect", [None, "scaled", "last-row", "reflected"])
 def test_rigid_check_where_the_targets_lie(arm5_pose, defect, monkeypatch):
     """On an accelerator the check runs where the targets lie (a jitted program that

@@ -222,16 +222,21 @@ def check_rigid(target, name):
     """(..., 4, 4) spatial pose targets must be rigid transforms (where finite and concrete:
     a NaN target is left to come back with success=False).
 
-    In the targets' own precision, on contiguous rows of entries: R^T R - I from 6 column
-    dot products and det R as a triple product (`_rigid_stats`). NumPy data is checked on
-    the host (1e6 float32 poses, 2-core Xeon: 0.10 s, against 0.44 s as batched float64
-    matrix products); a JAX array on an accelerator where it lies, by one small jitted
-    program, so that only 3 numbers come to the host, not the targets.
+    Host data (NumPy, a JAX array on the CPU) is checked on the host: in the targets' own
+    precision, on contiguous rows of entries, R^T R - I from 6 column dot products and
+    det R as a triple product (`_rigid_stats`; 1e6 float32 poses, 2-core Xeon: 0.10 s,
+    against 0.44 s as batched float64 matrix products); up to `SMALL_BATCH` poses, as
+    those matrix products (`_small_stats`: 16 poses in 40-80 against 120-150 us, where the
+    rows' 45 operations cost more than their arithmetic; 2-core AMD EPYC). A JAX array on
+    an accelerator is checked where it lies, by one small jitted program, so that only 3
+    numbers come to the host, not the targets.
     """
     if v.is_tracer(target) or not target.size:
         return
     if isinstance(target, jax.Array) and target.dtype.kind == "f" and not _on_cpu(target):
         stats = np.asarray(_device_rigid_stats(target), np.float64)
+    elif target.size <= 16 * SMALL_BATCH:
+        stats = _small_stats(np.asarray(target).reshape(-1, 4, 4))
     else:
         t = np.asarray(target).reshape(-1, 16)
         if t.dtype.kind != "f":
@@ -274,6 +279,21 @@ def _rigid_stats(rows, finite, xp):
            + x[2] * (y[0] * z[1] - y[1] * z[0]))  # fmt: skip
     last = xp.max(xp.abs(rows[12:] - xp.asarray([[0.0], [0.0], [0.0], [1.0]], rows.dtype)))
     return xp.stack([xp.max(xp.stack(ortho)), last, xp.min(det)])
+
+
+#: the most poses that `check_rigid` checks as batched matrix products (best of 5 on a
+#: 2-core AMD EPYC, float32: 64 poses in 60 against 115 us as rows; 256 in 135 against 124)
+SMALL_BATCH = 128
+
+
+def _small_stats(poses):
+    """`_rigid_stats` of (B, 4, 4) host poses by batched float64 matrix products."""
+    finite = np.isfinite(poses.reshape(-1, 16).sum(1, dtype=np.float64))
+    m = np.asarray(poses[finite] if not finite.all() else poses, np.float64)
+    r = m[:, :3, :3]
+    ortho = np.abs(np.matmul(r.transpose(0, 2, 1), r) - np.eye(3)).max(initial=0.0)
+    last = np.abs(m[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(initial=0.0)
+    return np.array([ortho, last, np.linalg.det(r).min(initial=1.0)])
 
 
 def rigid_stats(target):
