@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
+import functools
 import os
 
 import jax
@@ -129,21 +130,29 @@ def current() -> Settings:
     """The settings in force: those of an enclosing `settings` block, else the defaults
     with the environment's ``JAXKIN_IK_KERNEL``."""
     chosen = _override.get()
-    return chosen if chosen is not None else Settings(kernel=_kernel_from_env())
+    return chosen if chosen is not None else _defaults(os.environ.get("JAXKIN_IK_KERNEL"))
 
 
-def _kernel_from_env() -> str | None:
-    choice = os.environ.get("JAXKIN_IK_KERNEL", "auto").strip().lower()
+@functools.lru_cache(maxsize=16)
+def _defaults(env: str | None) -> Settings:
+    """The default settings under ``JAXKIN_IK_KERNEL=env`` (made once: `jk.ik` asks for
+    them at every call)."""
+    choice = (env or "auto").strip().lower()
     if choice not in ("auto", "xla"):
         raise JaxkinError(f'JAXKIN_IK_KERNEL: expected "auto" or "xla", got {choice!r}')
-    return "xla" if choice == "xla" else None
+    return Settings(kernel="xla" if choice == "xla" else None)
 
 
 def resolve(s: Settings, fused_applies: bool, rows: int = 6) -> Settings:
     """`s` with nothing left to the device: the plan by the default backend, the kernel
     fused where `fused_applies` (and not turned off), the active set's test by the
     residual's `rows`."""
-    plan = s.plan or ("cpu" if jax.default_backend() == "cpu" else "accelerator")
+    return _resolve(s, fused_applies, rows, jax.default_backend())
+
+
+@functools.lru_cache(maxsize=256)
+def _resolve(s, fused_applies, rows, backend):
+    plan = s.plan or ("cpu" if backend == "cpu" else "accelerator")
     kernel = "fused" if fused_applies and s.kernel != "xla" else "xla"
     held_by = s.held_by or ("gradient" if rows <= 6 else "step")
     return dataclasses.replace(s, plan=plan, kernel=kernel, held_by=held_by)
