@@ -498,10 +498,11 @@ def test_ik_checks_accelerator_arrays_where_they_lie(arm5_pose, defect, chunk, m
     assert bool(res.success[0]) and bool(res.success[1]) == (defect is None)
 
 
-def test_ik_checks_a_trees_poses_where_they_lie(monkeypatch):
+def test_a_trees_poses_are_checked_where_they_lie(monkeypatch):
     """A tree's pose targets (..., k, 4, 4) on an accelerator are checked there too
-    (`SpatialTree.target_stats`): a scaled rotation of one end effector is refused with the
-    host check's message, good poses are solved, and the host check never runs."""
+    (`SpatialTree.target_stats`, as `jk.ik` runs the checks, without a solve): a scaled
+    rotation of one end effector is refused with the host check's message, good poses
+    pass, and the host check never runs."""
     from jaxkin._ik import checks
     from jaxkin._model import tree as tree_module
 
@@ -510,11 +511,16 @@ def test_ik_checks_a_trees_poses_where_they_lie(monkeypatch):
     poses = np.array(jk.end_effector(tree, np.stack([lo + 0.4 * (hi - lo)] * 2)))
     monkeypatch.setattr(checks, "_on_accelerator", lambda x: isinstance(x, jax.Array))
     monkeypatch.setattr(tree_module, "check_rigid", lambda *a: pytest.fail("a host check"))
-    res = jk.ik(tree, jnp.asarray(poses), **IK)
-    assert res.q.shape == (2, tree.dof) and np.all(np.asarray(res.success))
+
+    def check(p):
+        pending = checks.start(tree, jnp.asarray(p), "pose", None)
+        assert pending.spec == ("pose", True, False)
+        pending.finish()
+
+    check(poses)
     poses[1, 0, :3, :3] *= 1.01
     with raises("target", "rotation"):
-        jk.ik(tree, jnp.asarray(poses), **IK)
+        check(poses)
 
 
 # -- jk.analytic -----------------------------------------------------------------------
