@@ -6,6 +6,7 @@ The argument checks and the options are here; the solve is `jaxkin._ik.solve`.
 from __future__ import annotations
 
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -292,9 +293,9 @@ def ik(
     chosen = config.current()
     plain = weights is None and active is None
     use_fused = plain and fused.available(method, fixed_step, chain, chosen.kernel)
-    size = int(np.prod(batch, dtype=np.int64))
+    size = math.prod(batch)
     top = _device.top_level()
-    task_rows = per_ee * int(np.prod(chain.ee_shape, dtype=int))  # the residual's rows
+    task_rows = per_ee * math.prod(chain.ee_shape)  # the residual's rows
     scalar = _device.scalar
     args = (
         key, scalar(tol_pos, dt), scalar(tol_rot, dt), scalar(max_iters, np.int32),
@@ -339,7 +340,7 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
     `status`, the `IKResult` in the batch's shape. `count` (traced) or None: the batch
     is `_flatten`'s, padded, of which the first `count` targets are solved."""
     dt = tol_pos.dtype
-    size = int(np.prod(batch, dtype=np.int64))
+    size = math.prod(batch)
     if count is None:
         flat = _flat_rows(chain, target, q0, weights, dtype=dt, batch=batch, tail=tail, rows=size)
         flat_t, flat_q, flat_w = flat
@@ -374,7 +375,7 @@ def _flat_rows(chain, target, q0, weights, *, dtype, batch, tail, rows):
     it, padded to `rows` by repeating the last target (never solved: see `_run`)."""
     if q0 is None:
         q0 = default_q0(chain)
-    size = int(np.prod(batch, dtype=np.int64))
+    size = math.prod(batch)
     one = target.shape[target.ndim - tail :]
     flat_t = jnp.broadcast_to(target, batch + one).astype(dtype).reshape((size,) + one)
     flat_q = jnp.broadcast_to(q0, batch + (chain.dof,)).astype(dtype)
@@ -383,7 +384,7 @@ def _flat_rows(chain, target, q0, weights, *, dtype, batch, tail, rows):
     if weights is not None:
         tail_w = weights.shape[weights.ndim - 1 - len(chain.ee_shape) :]
         flat_w = jnp.broadcast_to(weights, batch + tail_w).astype(dtype)
-        flat_w = flat_w.reshape((size, int(np.prod(tail_w))))
+        flat_w = flat_w.reshape((size, math.prod(tail_w)))
 
     def pad(x):  # (size, ...) -> (rows, ...), the last row repeated
         if x is None or rows == size:

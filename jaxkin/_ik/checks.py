@@ -72,9 +72,12 @@ def start(chain, target, kind, q0) -> Pending:
 
 
 def _on_accelerator(x) -> bool:
-    """A concrete JAX array of floats that lies on a device other than the CPU."""
+    """A concrete JAX array of floats that lies on a device other than the CPU (with a CPU
+    as the default device, none is taken to: an array put on another is checked on the
+    host, correctly, after a copy)."""
     return (
-        isinstance(x, jax.Array)
+        jax.default_backend() != "cpu"
+        and isinstance(x, jax.Array)
         and not v.is_tracer(x)
         and x.dtype.kind == "f"
         and x.size > 0
