@@ -219,7 +219,10 @@ def ik(
     (`jax.config.update("jax_compilation_cache_dir", path)`, which keeps whole compiled
     programs for later runs) where that is set, else for the process. The environment
     variable ``JAXKIN_IK_KERNEL=xla`` turns the kernel off
-    (the XLA solver; bench/README.md, "On a GPU").
+    (the XLA solver; bench/README.md, "On a GPU"). Targets and `q0` that lie on the GPU are
+    checked there (rigid poses, a finite q0), and their verdict is read once the solve is
+    launched, so the call does not wait on them: a `JaxkinError` then comes from the same
+    call, as on a CPU.
 
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
     `pos_error` (m), `rot_error` (rad) ((..., k) for a tree's k end effectors),
