@@ -504,13 +504,13 @@ def test_a_trees_poses_are_checked_where_they_lie(monkeypatch):
     rotation of one end effector is refused with the host check's message, good poses
     pass, and the host check never runs."""
     from jaxkin._ik import checks
-    from jaxkin._model import tree as tree_module
+    from jaxkin._model import spatial
 
     tree = jk.load(os.path.join(MODELS, "tree.xml"), ee=["l_tool", "r_hand"])
     lo, hi = np.asarray(tree.limits).T
     poses = np.array(jk.end_effector(tree, np.stack([lo + 0.4 * (hi - lo)] * 2)))
     monkeypatch.setattr(checks, "_on_accelerator", lambda x: isinstance(x, jax.Array))
-    monkeypatch.setattr(tree_module, "check_rigid", lambda *a: pytest.fail("a host check"))
+    monkeypatch.setattr(spatial, "check_rigid", lambda *a: pytest.fail("a host check"))
 
     def check(p):
         pending = checks.start(tree, jnp.asarray(p), "pose", None)

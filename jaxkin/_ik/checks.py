@@ -73,8 +73,8 @@ def start(chain, target, kind, q0) -> Pending:
 
 def _on_accelerator(x) -> bool:
     """A concrete JAX array of floats that lies on a device other than the CPU (with a CPU
-    as the default device, none is taken to: an array put on another is checked on the
-    host, correctly, after a copy)."""
+    as the default device, none is taken to: an array put on another is left to the
+    chain's `check_target`, which checks it where it lies and waits for the answer)."""
     return (
         jax.default_backend() != "cpu"
         and isinstance(x, jax.Array)

@@ -32,8 +32,25 @@ from .._math.trig import sincos
 from .chain import Chain
 
 
+class RigidPoses:
+    """The checks of pose targets shared by spatial chains and trees (`Chain`'s
+    `check_target`, `target_stats`, `judge_target_stats`): (..., 4, 4) rigid transforms
+    (`check_rigid`); position targets take none."""
+
+    def check_target(self, target, kind, name="target"):
+        if kind == "pose":
+            check_rigid(target, name)
+
+    def target_stats(self, target, kind):
+        return rigid_stats(target) if kind == "pose" else None
+
+    def judge_target_stats(self, stats, kind, dtype, name="target"):
+        if kind == "pose":
+            judge_rigid(stats, dtype, name)
+
+
 @dataclasses.dataclass(frozen=True)
-class SpatialChain(Chain):
+class SpatialChain(RigidPoses, Chain):
     """A spatial serial chain (a pytree: names and joint types static, geometry arrays).
 
     Attributes (n joints):
@@ -129,17 +146,6 @@ class SpatialChain(Chain):
             f"{name}: expected shape (..., 3) (a position) or (..., 4, 4) (a homogeneous "
             f"pose) for a spatial chain, got shape {tuple(target.shape)}"
         )
-
-    def check_target(self, target, kind, name="target"):
-        if kind == "pose":
-            check_rigid(target, name)
-
-    def target_stats(self, target, kind):
-        return rigid_stats(target) if kind == "pose" else None
-
-    def judge_target_stats(self, stats, kind, dtype, name="target"):
-        if kind == "pose":
-            judge_rigid(stats, dtype, name)
 
     def target_error(self, kind, target, pose):
         return pose_error(kind, target, pose)

@@ -33,21 +33,19 @@ from .._errors import JaxkinError
 from .._math.trig import sincos
 from .chain import Chain, Part
 from .spatial import (
-    check_rigid,
+    RigidPoses,
     interpolate,
     joint_constants_of,
-    judge_rigid,
     path_tangent,
     pose_error,
     pose_rows,
-    rigid_stats,
     scan_unroll,
     twist_rows,
 )
 
 
 @dataclasses.dataclass(frozen=True)
-class SpatialTree(Chain):
+class SpatialTree(RigidPoses, Chain):
     """A kinematic tree (a pytree: structure and names static, geometry arrays).
 
     Attributes (n_all tree joints, k end effectors, n = dof independent joints):
@@ -274,17 +272,6 @@ class SpatialTree(Chain):
             f"poses) for a tree of {len(self.ee_names)} end effectors {list(self.ee_names)}, "
             f"got shape {tuple(target.shape)}"
         )
-
-    def check_target(self, target, kind, name="target"):
-        if kind == "pose":
-            check_rigid(target, name)
-
-    def target_stats(self, target, kind):
-        return rigid_stats(target) if kind == "pose" else None
-
-    def judge_target_stats(self, stats, kind, dtype, name="target"):
-        if kind == "pose":
-            judge_rigid(stats, dtype, name)
 
     def target_error(self, kind, target, pose):
         e = pose_error(kind, target, pose)  # (..., k, m)
