@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import os
 import subprocess
 import sys
@@ -271,6 +272,13 @@ def section_first_call(args):
     )
 
 
+def fk_bytes(arm, q):
+    """fk's output shape filled from q's first column: fk's memory traffic, no fk."""
+    shape = jax.eval_shape(arm._frames, q).shape
+    width = math.prod(shape[q.ndim - 1 :])
+    return (q[..., :1] * jnp.ones((width,), q.dtype)).reshape(shape)
+
+
 def section_throughput(args):
     models = {
         "planar 3R": jk.planar(np.ones(3, np.float32)),
@@ -290,6 +298,9 @@ def section_throughput(args):
     kernel = lambda arm, q: _fk_fused.run(arm, q, "frames")  # noqa: E731
     xla = {
         "fk (all frames), XLA": lambda arm, q: arm._frames(q),
+        # the same bytes as fk without its arithmetic: q read, fk's shape written (a
+        # column of q broadcast), XLA's one fusion: the bandwidth this traffic can get
+        "fk's bytes, XLA broadcast": fk_bytes,
         "end_effector, XLA": lambda arm, q: arm._end_effector(q),
         "jacobian (ee), XLA": lambda arm, q: arm._jacobians(q)[..., -1, :, :],
         "fk (all frames), entry stores": kernel,

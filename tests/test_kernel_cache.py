@@ -65,7 +65,8 @@ def test_kept_on_disk_for_a_new_process(counted, tmp_path, monkeypatch):
 def test_xla_keeps_the_fused_kernels_in_a_file(monkeypatch, tmp_path):
     """On a GPU the fused kernel's top-level program gets XLA's kernel-cache file: beside
     JAX's persistent cache where that is set (named by jaxlib and the device), else in
-    this process's folder; JAX accepts the options; a CPU solve gets none of them."""
+    this process's folder; its programs, XLA's command buffers off; JAX accepts the
+    options; a CPU solve gets none of them."""
     fused = Settings(plan="accelerator", kernel="fused")
     assert plan.compile_options(fused, 2000) == ()  # on this CPU: no GPU options
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
@@ -83,10 +84,11 @@ def test_xla_keeps_the_fused_kernels_in_a_file(monkeypatch, tmp_path):
     assert os.path.basename(path) == f"kernels-jaxlib{jaxlib.__version__}-{kind}.bin"
     assert alone.startswith(kernel_cache._process_folder())
     assert plan.compile_options(Settings(plan="accelerator", kernel="xla"), 2000) == ()
-    assert (
-        plan.compile_options(Settings(plan="accelerator", kernel="fused", kernel_file=False), 2000)
-        == ()
-    )
+    # the fused kernel's programs launch without XLA's command buffers, the file or not
+    no_file = Settings(plan="accelerator", kernel="fused", kernel_file=False)
+    assert dict(plan.compile_options(no_file, 2000)) == plan.NO_COMMAND_BUFFERS
+    assert dict(plan.launch_options(fused)) == plan.NO_COMMAND_BUFFERS
+    assert options.items() >= plan.NO_COMMAND_BUFFERS.items()
     # the options exist in this jaxlib's XLA (a CPU compile ignores them)
     f = jax.jit(lambda x: x + 1, compiler_options=options)
     assert float(f(jnp.float32(1))) == 2.0

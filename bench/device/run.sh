@@ -83,6 +83,19 @@ for SECTION in "$@"; do
                 --lanes 8,32 --profile-calls 100
         done
         ;;
+    stores19)  # fk's rows stored as one flat tile: checked against XLA's kernels on the
+        # card, then timed at 1e7 with its variants and the copy row
+        run check-fk python3 device/check_fk.py
+        run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
+        ;;
+    dispatch19)  # each program's launch on the host, this tree against .base, and with
+        # XLA's command buffers off for every program; then fk at 1e7 again
+        run dispatch-new python3 device/dispatch.py --n 2000
+        run dispatch-base env PYTHONPATH=/tmp/site:$ROOT/.base python3 device/dispatch.py --n 2000
+        run dispatch-no-cb env XLA_FLAGS=--xla_gpu_enable_command_buffer= \
+            python3 device/dispatch.py --n 2000
+        run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
+        ;;
     goal19)  # issue 19's goals at the defaults: first calls, a new process on the cache, the
         # steady rows judged by an fk not jaxkin's, and the peer in the same run
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \

@@ -319,14 +319,15 @@ def ik(
                        batch=batch, tail=tail)  # fmt: skip
         # a bucket's program: the batch flattened and padded to `rows` (and the checks'
         # numbers), solved, then sliced
+        launch = plan.launch_options(settings)
         (flat_t, flat_q, flat_w), stats = _flatten(
             chain, target, q0, weights, dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows,
-            check=pending.spec,
+            check=pending.spec, options=launch,
         )  # fmt: skip
         pending.found(stats)
         flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
                    chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
-        return _unpad(flat, size=size, batch=batch)
+        return _unpad(flat, size=size, batch=batch, options=launch)
 
     if use_fused and top and chosen.kernel is None:  # the kernel by default
         result = _device.kernel_or_xla(solve, stacklevel=2)  # warns at jk.ik's caller
@@ -397,27 +398,45 @@ def _flat_rows(chain, target, q0, weights, *, dtype, batch, tail, rows):
     return pad(flat_t), pad(flat_q), pad(flat_w)
 
 
-@functools.partial(jax.jit, static_argnames=("dtype", "batch", "tail", "rows", "check"))
-def _flatten(chain, target, q0, weights, *, dtype, batch, tail, rows, check):
+def _flatten(chain, target, q0, weights, *, options=(), **static):
     """`_flat_rows` as a program of its own, for a padded solve, and the `checks.stats`
-    of the same arguments for `check` (a `checks.Pending.spec`; None: none), one program
-    fewer to launch."""
+    of the same arguments for `static["check"]` (a `checks.Pending.spec`; None: none),
+    one program fewer to launch; compiled with XLA's `options` (`_jitted`)."""
+    return _jitted(_flat_and_stats, options)(chain, target, q0, weights, **static)
+
+
+def _flat_and_stats(chain, target, q0, weights, *, dtype, batch, tail, rows, check):
     flat = _flat_rows(chain, target, q0, weights, dtype=dtype, batch=batch, tail=tail, rows=rows)
     return flat, (None if check is None else checks.stats(chain, target, q0, check))
 
 
-@functools.partial(jax.jit, static_argnames=("size", "batch"))
-def _unpad(result, *, size, batch):
+def _unpad(result, *, size, batch, options=()):
     """The first `size` rows of a padded solve's `IKResult`, in the batch's shape."""
+    return _jitted(_first_rows, options)(result, size=size, batch=batch)
+
+
+def _first_rows(result, *, size, batch):
     return jax.tree_util.tree_map(lambda x: x[:size].reshape(batch + x.shape[1:]), result)
 
 
-@functools.cache
 def _program(options):
     """`_run` jitted with XLA's compile `options` ((name, value) pairs, from
     `jaxkin._ik.plan.compile_options`; JAX takes them only on a top-level jit)."""
-    static = ("opts", "chunk_size", "batch", "tail")
-    return jax.jit(_run, static_argnames=static, compiler_options=dict(options) or None)
+    return _jitted(_run, options)
+
+
+#: the static arguments of `jk.ik`'s programs
+_STATIC = {
+    _run: ("opts", "chunk_size", "batch", "tail"),
+    _flat_and_stats: ("dtype", "batch", "tail", "rows", "check"),
+    _first_rows: ("size", "batch"),
+}
+
+
+@functools.cache
+def _jitted(f, options):
+    """`f` jitted with its `_STATIC` arguments and XLA's compile `options`."""
+    return jax.jit(f, static_argnames=_STATIC[f], compiler_options=dict(options) or None)
 
 
 def _broadcast(a, b, name="q0"):

@@ -59,13 +59,29 @@ def padded(settings, size: int, n_seeds: int) -> int | None:
     return -(-size // quarter) * quarter
 
 
+#: XLA's GPU option that turns its command buffers (CUDA graphs of a program's kernels)
+#: off: a top-level `jk.ik` on the fused kernel launches three short programs (padding,
+#: solve, slicing), and each one's graph, updated with the call's buffers, costs the host
+#: more than the few launches it saves (`launch_options`)
+NO_COMMAND_BUFFERS = {"xla_gpu_enable_command_buffer": ""}
+
+
+def launch_options(settings) -> tuple[tuple[str, object], ...]:
+    """XLA's compile options for the programs of a top-level solve with `settings`
+    (resolved) that are launched one after another: the fused GPU kernel's without
+    command buffers (`NO_COMMAND_BUFFERS`), else none."""
+    if settings.kernel == "fused" and jax.default_backend() == "gpu":
+        return tuple(NO_COMMAND_BUFFERS.items())
+    return ()
+
+
 def compile_options(settings, size: int) -> tuple[tuple[str, object], ...]:
     """XLA's compile options for the top-level program of a solve of `size` targets (a
     chunk's) with `settings` (resolved): the fused GPU kernel's kept in a file
-    (`jaxkin._ik.kernel_cache.xla_options`), a small CPU work queue's fusions unsplit
-    (`split`), else none."""
+    (`jaxkin._ik.kernel_cache.xla_options`) and `launch_options`, a small CPU work
+    queue's fusions unsplit (`split`), else none."""
     if settings.kernel == "fused" and jax.default_backend() == "gpu":
-        return xla_options() if settings.kernel_file else ()
+        return launch_options(settings) + (xla_options() if settings.kernel_file else ())
     return () if split(settings, size) else tuple(UNSPLIT.items())
 
 
