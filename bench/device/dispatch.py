@@ -78,6 +78,7 @@ def main() -> None:
     for key, value in environment().items():
         print(f"{key}: {value}")
     print("XLA_FLAGS:", os.environ.get("XLA_FLAGS", ""))
+    os.makedirs(args.hlo_dir, exist_ok=True)
     chain, targets, q0, _, _ = problem(args.n)
     t, q = jax.device_put(targets), jax.device_put(q0)
     api._flatten = catch("padding", api._flatten)

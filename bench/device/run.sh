@@ -96,6 +96,19 @@ for SECTION in "$@"; do
             python3 device/dispatch.py --n 2000
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
         ;;
+    settle19)  # this tree against .base on the host, each program's launch, the first
+        # calls and the steady rows (judged), a new process on the cache (run 12: the
+        # answers settled by a program of the batch's own size, not kept)
+        for v in new base new base; do
+            P=$ROOT; [ "$v" = base ] && P=$ROOT/.base
+            run host-$v env PYTHONPATH=/tmp/site:$P python3 device/host.py --n 2000 --top 12 \
+                --profile-calls 100
+        done
+        run dispatch-new python3 device/dispatch.py --n 2000 --hlo-dir "$OUT/hlo"
+        run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
+            --runs 3 --cache-dir /tmp/jaxkin-cache
+        run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
+        ;;
     goal19)  # issue 19's goals at the defaults: first calls, a new process on the cache, the
         # steady rows judged by an fk not jaxkin's, and the peer in the same run
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
