@@ -421,7 +421,8 @@ def test_ik_refuses_a_pose_that_is_not_rigid(arm5_pose, defect):
 def test_rigid_stats_of_a_small_batch_match_the_rows():
     """A small host batch's stats (`_small_stats`: matrix products) are those of the
     rows (`_rigid_stats`: column dot products and a triple product), NaN poses left out,
-    on rigid, scaled, shifted and reflected poses."""
+    on rigid, scaled, shifted and reflected poses; so are those of a traced float32 batch
+    (`rigid_stats`, an accelerator's)."""
     from jaxkin._model import spatial
 
     rng = np.random.default_rng(3)
@@ -439,6 +440,8 @@ def test_rigid_stats_of_a_small_batch_match_the_rows():
         want = spatial._rigid_stats(rows, None if finite.all() else finite, np)
         got = spatial._small_stats(poses[sel])
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+        traced = jax.jit(spatial.rigid_stats)(jnp.asarray(poses[sel], jnp.float32))
+        np.testing.assert_allclose(np.asarray(traced), want, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("defect", [None, "scaled", "last-row", "reflected"])

@@ -109,6 +109,15 @@ for SECTION in "$@"; do
             --runs 3 --cache-dir /tmp/jaxkin-cache
         run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         ;;
+    stats19)  # the checks' numbers in one pass (fewer kernels in the padding's program):
+        # the host A/B against .base, and each program's launch
+        for v in new base new base; do
+            P=$ROOT; [ "$v" = base ] && P=$ROOT/.base
+            run host-$v env PYTHONPATH=/tmp/site:$P python3 device/host.py --n 2000 --top 12 \
+                --profile-calls 100
+        done
+        run dispatch-new python3 device/dispatch.py --n 2000 --hlo-dir "$OUT/hlo"
+        ;;
     goal19)  # issue 19's goals at the defaults: first calls, a new process on the cache, the
         # steady rows judged by an fk not jaxkin's, and the peer in the same run
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \

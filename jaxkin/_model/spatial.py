@@ -270,21 +270,27 @@ def judge_rigid(stats, dtype, name):
 def _rigid_stats(rows, finite, xp):
     """(max |R^T R - I|, max |last row - (0, 0, 0, 1)|, min det R) of poses given as rows
     (16, B) of their entries, row-major; `finite` (B,) bool or None (all): the others are
-    left out (taken as the identity). `xp`: numpy or jax.numpy."""
+    left out (taken as the identity). `xp`: numpy or jax.numpy.
+
+    Each pose's three numbers come first, elementwise, then one reduction over the poses
+    (min det as -max -det): traced, one pass over the poses (XLA on a GPU: 2 kernels for
+    the 8 reductions of a maximum per entry; one fewer launch costs the host ~8 us)."""
     if finite is not None:
         eye = xp.asarray(np.eye(4).reshape(16, 1), rows.dtype)
         rows = xp.where(finite[None], rows, eye)
     col = [[rows[4 * i + j] for i in range(3)] for j in range(3)]  # col[j][i] = R_ij
-    ortho = []
+    ortho = None
     for a in range(3):
         for b in range(a, 3):
             dot = col[a][0] * col[b][0] + col[a][1] * col[b][1] + col[a][2] * col[b][2]
-            ortho.append(xp.max(xp.abs(dot - (a == b))))
+            err = xp.abs(dot - (a == b))
+            ortho = err if ortho is None else xp.maximum(ortho, err)
     x, y, z = col
     det = (x[0] * (y[1] * z[2] - y[2] * z[1]) - x[1] * (y[0] * z[2] - y[2] * z[0])
            + x[2] * (y[0] * z[1] - y[1] * z[0]))  # fmt: skip
-    last = xp.max(xp.abs(rows[12:] - xp.asarray([[0.0], [0.0], [0.0], [1.0]], rows.dtype)))
-    return xp.stack([xp.max(xp.stack(ortho)), last, xp.min(det)])
+    last = xp.max(xp.abs(rows[12:] - xp.asarray([[0.0], [0.0], [0.0], [1.0]], rows.dtype)), 0)
+    top = xp.max(xp.stack([ortho, last, -det]), 1)
+    return top * xp.asarray([1.0, 1.0, -1.0], top.dtype)
 
 
 #: the most poses that `check_rigid` checks as batched matrix products (best of 5 on a
