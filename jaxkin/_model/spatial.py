@@ -273,8 +273,10 @@ def _rigid_stats(rows, finite, xp):
     left out (taken as the identity). `xp`: numpy or jax.numpy.
 
     Each pose's three numbers come first, elementwise, then one reduction over the poses
-    (min det as -max -det): traced, one pass over the poses (XLA on a GPU: 2 kernels for
-    the 8 reductions of a maximum per entry; one fewer launch costs the host ~8 us)."""
+    (min det as -max -det). Traced, XLA makes few kernels of it: the padding's program of
+    a top-level `jk.ik` on a GPU has 7, against 11 with a reduction per number, and each
+    costs the host a launch (bench/README.md, run 14). On the host, 1e6 float32 poses in
+    26-37 ms (2-core AMD EPYC), as with a reduction per number."""
     if finite is not None:
         eye = xp.asarray(np.eye(4).reshape(16, 1), rows.dtype)
         rows = xp.where(finite[None], rows, eye)
