@@ -13,6 +13,7 @@ theta], (4, 4) spatial); a twist or Jacobian row block has ``task_dim`` rows (pl
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -69,7 +70,7 @@ class Chain:
         """The model split into parts that share no joint, each solvable by IK on its own
         (a tree's groups of end effectors, `SpatialTree.parts`); a serial chain is one
         part, itself."""
-        return (Part(self, np.arange(self.dof), np.arange(int(np.prod(self.ee_shape)))),)
+        return (Part(self, np.arange(self.dof), np.arange(math.prod(self.ee_shape))),)
 
     @property
     def revolute(self) -> np.ndarray:
