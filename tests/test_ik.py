@@ -273,6 +273,24 @@ def test_largest_max_iters_runs():
     assert_same_result(one, ref, atol=0)
 
 
+@pytest.mark.parametrize("x64", [False, True])
+def test_the_solves_dtype_is_jaxs_promotion(x64):
+    """`jk.ik` works in `jnp.result_type` of the target, the limits and q0, memoized by
+    dtypes where no argument is weakly typed (a weak one asks JAX each time)."""
+    from jaxkin._ik.api import _result_type
+
+    with jax.enable_x64(x64):
+        arrays = [
+            np.zeros(3, np.float64), np.zeros(3, np.float32), np.zeros(3, np.float16),
+            jnp.zeros(3, jnp.float32), jnp.zeros(3, jnp.bfloat16), jnp.asarray(1.0),
+            np.zeros(3, np.int32),
+        ]  # fmt: skip
+        for a in arrays:
+            for b in arrays:
+                for c in ([], [jnp.zeros(2, jnp.float32)]):
+                    assert _result_type(a, b, *c) == jnp.result_type(a, b, *c), (a, b, c)
+
+
 @pytest.mark.parametrize(
     "key",
     [jax.random.split(jax.random.key(0), 2), jax.random.split(jax.random.PRNGKey(0), 2)],

@@ -280,7 +280,7 @@ def ik(
     max_iters = _parse_max_iters(max_iters, method, restarts)
     if chunk_size is not None:
         chunk_size = _positive_int(chunk_size, "chunk_size")
-    dt = jnp.result_type(target, chain.limits, *(() if q0 is None else (q0,)))
+    dt = _result_type(target, chain.limits, *(() if q0 is None else (q0,)))
     tol_pos, tol_rot = _parse_tol(tol, method, dt)
     step = _parse_step(step, method)
     fixed_step = step is not None
@@ -437,6 +437,20 @@ _STATIC = {
 def _jitted(f, options):
     """`f` jitted with its `_STATIC` arguments and XLA's compile `options`."""
     return jax.jit(f, static_argnames=_STATIC[f], compiler_options=dict(options) or None)
+
+
+def _result_type(*arrays):
+    """`jnp.result_type` of `arrays`, worked out once per dtypes (and x64 setting) where
+    none is weakly typed (~10 us a call of JAX's type lattice otherwise)."""
+    if any(getattr(a, "weak_type", False) for a in arrays):  # a JAX array's or tracer's
+        return jnp.result_type(*arrays)
+    return _promoted(tuple(a.dtype for a in arrays), jax.config.jax_enable_x64)
+
+
+@functools.lru_cache(maxsize=64)
+def _promoted(dtypes, x64):
+    # arrays, not dtypes: a float64 dtype asked of JAX without x64 warns, an array does not
+    return jnp.result_type(*(np.empty((), d) for d in dtypes))
 
 
 def _broadcast(a, b, name="q0"):
