@@ -34,6 +34,15 @@ run() {  # run NAME COMMAND...: one experiment, its output kept, a time limit of
     echo "== $name: rc $RC after $((SECONDS - start)) s" | tee -a "$OUT/$SECTION.txt"
 }
 
+host_ab() {  # host_ab [HOST.PY OPTIONS...]: device/host.py on this tree and on .base (the
+    # commit before the change measured; PYTHONPATH picks the package), in turns
+    for v in new base new base; do
+        P=$ROOT; [ "$v" = base ] && P=$ROOT/.base
+        run host-$v env PYTHONPATH=/tmp/site:$P python3 device/host.py --n 2000 --top 12 \
+            --profile-calls 100 "$@"
+    done
+}
+
 nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv
 python3 -c "from jaxkin import _device; print('compute capability', _device.capability())"
 for SECTION in "$@"; do
@@ -75,16 +84,11 @@ for SECTION in "$@"; do
             --runs 3 --lanes 8,16
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 3
         ;;
-    ab19)  # the host's share of a top-level call: this checkout against .base (the commit
-        # before the change measured; PYTHONPATH picks the package), in turns
-        for v in new base new base; do
-            P=$ROOT; [ "$v" = base ] && P=$ROOT/.base
-            run host-$v env PYTHONPATH=/tmp/site:$P python3 device/host.py --n 2000 --top 12 \
-                --lanes 8,32 --profile-calls 100
-        done
+    ab19)  # the host's share of a top-level call, this tree against .base, lanes 8 and 32
+        host_ab --lanes 8,32
         ;;
-    stores19)  # fk's rows stored as one flat tile: checked against XLA's kernels on the
-        # card, then timed at 1e7 with its variants and the copy row
+    stores19)  # the fk kernels checked against XLA's on the card, then timed at 1e7 with
+        # their variants and the copy row (run 10: rows stored as one flat tile, not kept)
         run check-fk python3 device/check_fk.py
         run fk python3 bench_fk.py --only throughput --sizes 1e7 --runs 5
         ;;
@@ -99,11 +103,7 @@ for SECTION in "$@"; do
     settle19)  # this tree against .base on the host, each program's launch, the first
         # calls and the steady rows (judged), a new process on the cache (run 12: the
         # answers settled by a program of the batch's own size, not kept)
-        for v in new base new base; do
-            P=$ROOT; [ "$v" = base ] && P=$ROOT/.base
-            run host-$v env PYTHONPATH=/tmp/site:$P python3 device/host.py --n 2000 --top 12 \
-                --profile-calls 100
-        done
+        host_ab
         run dispatch-new python3 device/dispatch.py --n 2000 --hlo-dir "$OUT/hlo"
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
             --runs 3 --cache-dir /tmp/jaxkin-cache
@@ -111,11 +111,7 @@ for SECTION in "$@"; do
         ;;
     stats19)  # the checks' numbers in one pass (fewer kernels in the padding's program):
         # the host A/B against .base, and each program's launch
-        for v in new base new base; do
-            P=$ROOT; [ "$v" = base ] && P=$ROOT/.base
-            run host-$v env PYTHONPATH=/tmp/site:$P python3 device/host.py --n 2000 --top 12 \
-                --profile-calls 100
-        done
+        host_ab
         run dispatch-new python3 device/dispatch.py --n 2000 --hlo-dir "$OUT/hlo"
         ;;
     goal19)  # issue 19's goals at the defaults: first calls, a new process on the cache, the
