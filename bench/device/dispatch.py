@@ -99,16 +99,14 @@ def main() -> None:
     print(f"{'program':28} {'host/call':>10} {'waited':>10}  kernels")
     for name, (f, a, k) in {**calibration, **caught}.items():
         host, wall = per_call(lambda f=f, a=a, k=k: f(*a, **k), args.calls)
-        jitted = getattr(f, "__wrapped__", None)
         counts = ""
         lowered = _lower(f, a, k)
         if lowered is not None:
             text = lowered.compile().as_text()
             counts = kernels(text)
-            path = os.path.join(args.hlo_dir, f"hlo-{name.replace(' ', '-')}.txt")
+            path = os.path.join(args.hlo_dir, f"hlo-{re.sub(r'[^A-Za-z0-9]+', '-', name)}.txt")
             with open(path, "w") as fh:
                 fh.write(text)
-        del jitted
         print(f"{name:28} {host:10.1f} {wall:10.1f}  {counts}", flush=True)
 
 
