@@ -75,7 +75,7 @@ def block_steps(chain, targets, q0, lanes, max_iters, tol):
         loop = counted(jax.lax.while_loop)
         jax.lax.while_loop, plain = loop, jax.lax.while_loop
         try:
-            _, its = fused.solve_targets(
+            _, its, _ = fused.solve_targets(
                 consts.__getitem__, chain.joints, "pose", True, [t[:, k] for k in range(12)],
                 [q[:, k] for k in range(dof)], w, n_seeds, lanes,
             )  # fmt: skip

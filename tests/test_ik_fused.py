@@ -31,6 +31,7 @@ from jaxkin._ik import fused as _ik_fused
 from jaxkin._ik.config import Settings, settings
 from jaxkin._ik.seeds import draw, seed_box, target_words
 from jaxkin._ik.solve import Options
+from jaxkin._math.linalg import stored
 from jaxkin._math.so3 import log_entries
 
 TOL = 1e-9
@@ -197,7 +198,7 @@ def solved(arm5_wrap):
     """arm5 (with a wrapping joint) pose targets from random configurations, solved from
     random seeds in limits by `solve_targets` as plain jax (one seed and one lane per
     target, then 8 seeds on 4 lanes, drawn as `jk.ik` draws them), and by the XLA solver
-    on the same seeds."""
+    on the same seeds; the one-lane solve's squared errors at its answers last."""
     arm5 = arm5_wrap
     rng = np.random.default_rng(4)
     lo, hi = _box(arm5)
@@ -216,18 +217,19 @@ def solved(arm5_wrap):
     def run(t, q0, n_seeds, lanes):
         return _ik_fused.solve_targets(
             consts, arm5.joints, "pose", True, _target_entries(t, "pose"), _columns(q0),
-            words, n_seeds, lanes,
+            words, n_seeds, lanes, once=stored,
         )  # fmt: skip
 
-    (q, its), (q8, _) = run(poses, q0, 1, 1), run(poses, q0, 8, 4)
+    (q, its, squares), (q8, _, _) = run(poses, q0, 1, 1), run(poses, q0, 8, 4)
     one = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50)
     eight = jk.ik(arm5, poses, q0, tol=TOL, max_iters=50, restarts=7)
-    return poses, (np.stack(q, -1), np.asarray(its), one), (np.stack(q8, -1), eight)
+    stacked = np.stack(q, -1), np.asarray(its), one
+    return poses, stacked, (np.stack(q8, -1), eight), np.stack(squares, -1)
 
 
 def test_solve_targets_answers(arm5_wrap, solved):
     arm5 = arm5_wrap
-    poses, (q, its, _), _ = solved
+    poses, (q, its, _), _, squares = solved
     model = mujoco.MjModel.from_xml_path(ARM5)
     data = mujoco.MjData(model)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tool")
@@ -245,13 +247,16 @@ def test_solve_targets_answers(arm5_wrap, solved):
     assert solved_.mean() > 0.25 and not solved_[-1]  # one random seed each
     # at most the attempt's 50 steps, and the polish's start and 50 steps
     assert np.all(its >= 0) and np.all(its[solved_] <= 50) and its[-1] <= 101
+    # the kernel's own errors at its answers (which settle a padded top-level batch's
+    # `pos_error`, `rot_error` and `success`): MuJoCo's
+    np.testing.assert_allclose(np.sqrt(squares), errs, rtol=1e-7, atol=1e-11)
 
 
 def test_solve_targets_is_the_xla_iteration(solved):
     """One seed per target: the same algorithm as `_ik._queue`, so the same answers and
     iterations where the solve converges (elsewhere an ill-conditioned step amplifies
     rounding apart), the progress test and the polish included."""
-    _, (q, its, xla), _ = solved
+    _, (q, its, xla), _, _ = solved
     ok = np.asarray(xla.success)
     assert ok.mean() > 0.25
     np.testing.assert_allclose(q[ok], np.asarray(xla.q)[ok], atol=1e-9)
@@ -263,7 +268,7 @@ def test_solve_targets_is_the_xla_iteration(solved):
 def test_lanes_give_the_queues_answers(solved):
     """Seeds side by side on lanes, a target's lanes stopping at its lowest converged
     seed: the answer is the XLA queue's (whose slots try the seeds in another order)."""
-    _, _, (q, xla) = solved
+    _, _, (q, xla), _ = solved
     ok = np.asarray(xla.success)
     assert ok.mean() > 0.9 and not ok[-1]
     np.testing.assert_allclose(q[ok], np.asarray(xla.q)[ok], atol=1e-9)

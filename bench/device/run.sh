@@ -114,6 +114,17 @@ for SECTION in "$@"; do
         host_ab
         run dispatch-new python3 device/dispatch.py --n 2000 --hlo-dir "$OUT/hlo"
         ;;
+    errs19)  # the answers settled by the kernel's own errors (a padded batch's solve
+        # program without fk at the answers): host A/B against .base, each program's launch
+        # and kernels (both trees), the first calls and the steady rows, the cache
+        host_ab
+        run dispatch-new python3 device/dispatch.py --n 2000 --hlo-dir "$OUT/hlo"
+        run dispatch-base env PYTHONPATH=/tmp/site:$ROOT/.base python3 device/dispatch.py \
+            --n 2000 --hlo-dir "$OUT/hlo-base"
+        run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
+            --runs 3 --cache-dir /tmp/jaxkin-cache
+        run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
+        ;;
     goal19)  # issue 19's goals at the defaults: first calls, a new process on the cache, the
         # steady rows judged by an fk not jaxkin's, and the peer in the same run
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \

@@ -33,6 +33,7 @@ import numpy as np
 
 from .. import _device
 from .._fk_fused import tile
+from .._math.linalg import stored
 from .._math.so3 import log_entries
 from .._model import unrolled
 from .._model.spatial import SpatialChain
@@ -92,7 +93,7 @@ def draw_seed(c, n, words, k):
 
 
 def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progress=True,
-                  held_by="gradient"):  # fmt: skip
+                  held_by="gradient", once=None):  # fmt: skip
     """Solve targets, each on `lanes` lanes that try its seeds side by side: lane l tries
     seeds l, l + lanes, ... (seed 0 is `q0`, the others drawn from `words`, as
     `jaxkin._ik.seeds.draw` does), and seeds above one that converged are not tried.
@@ -101,9 +102,18 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
     (T,) vectors); `q0`: n (T,) vectors; `words`: (T,) uint32. Each attempt runs the LM
     iteration of `jaxkin._ik.queue` (the same schedule, progress test and polish:
     `progress` as `jaxkin._ik.config.Settings.progress`). Returns (q n (T,) vectors,
-    iterations (T,)): as the queue's, q of the lowest seed that converges (a lane stops
-    once a lower seed has converged, and a target once every seed below its answer has
-    ended), else the best iterate of all (the polished one, with `progress`).
+    iterations (T,), [pos2, rot2] (T,) vectors): as the queue's, q of the lowest seed that
+    converges (a lane stops once a lower seed has converged, and a target once every seed
+    below its answer has ended), else the best iterate of all (the polished one, with
+    `progress`); pos2 and rot2 the squared position and rotation errors at q (rot2 zero
+    for a position target), of the residual the iteration evaluated there.
+
+    `once`: None, or `jaxkin._math.linalg.stored`, for XLA (the tests run this code as
+    plain jax, or the kernel interpreted): each trial point is then computed once, so that
+    the residual kept with q is the one evaluated at q. XLA's CPU fusion may compute the
+    step in each of two loops that round apart, and a polish's damped step amplifies the
+    difference (up to 1e-5 in the residual kept with a polished answer); Triton computes
+    each value once.
     """
     n = len(joints)
     dt = jnp.result_type(q0[0])
@@ -143,6 +153,10 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
         e, jac = residual(c, joints, kind, t, q)
         return e, jac, sum(ei * ei for ei in e)
 
+    def squares(e):  # [pos2, rot2]: the squared position and rotation errors
+        rot2 = sum(ei * ei for ei in e[npos:]) if kind == "pose" else zeros
+        return [sum(ei * ei for ei in e[:npos]), rot2]
+
     def converged(e):
         ok = jnp.sqrt(sum(ei * ei for ei in e[:npos])) <= tol_pos
         if kind == "pose":
@@ -169,7 +183,7 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
         lam=zeros + lm.LAM_START, fresh=(lane < n_seeds).astype(jnp.int32),
         run=(lane < n_seeds).astype(jnp.int32), k=lane, it=ints, mark=zeros + jnp.inf,
         checked=ints, stuck=ints, best_q=q0, best_h=zeros + jnp.inf, best_k=ints + none,
-        win=ints, total=ints, polished=ints,
+        best_e=[zeros + jnp.inf] * 2, win=ints, total=ints, polished=ints,
     )  # fmt: skip
 
     def body(s):
@@ -185,6 +199,7 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
         best_h, best_k = s["best_h"], s["best_k"]
         keep = ended & ~ok & ((key < best_h) | ((key == best_h) & (k < best_k)))
         best_q = _where(keep, q, s["best_q"])
+        best_e = _where(keep, squares(e), s["best_e"])
         best_h, best_k = jnp.where(keep, key, best_h), jnp.where(keep, k, best_k)
         # 2. the lane's next seed below the answer, else (every lane of a target that no
         # seed solved idle) the polish
@@ -206,6 +221,8 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
         # 3. fresh attempts evaluate their start, the others take a step
         dq = propose(q, e, jac, s["lam"])
         q_try = project([jnp.where(fresh, start[j], q[j] + dq[j]) for j in range(n)])
+        if once is not None:
+            q_try = once(q_try)
         e_try, jac_try, h_try = evaluate(q_try)
         better = h_try < h  # False for NaN
         accept = (better | fresh) & run
@@ -228,7 +245,7 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
             q=q, e=e, jac=jac, h=h, lam=lam, fresh=ints,
             run=run.astype(jnp.int32), k=k, it=it, mark=jnp.where(fresh, h, mark),
             checked=jnp.where(fresh, 0, checked), stuck=(~fresh & stuck).astype(jnp.int32),
-            best_q=best_q, best_h=best_h, best_k=best_k, win=win.astype(jnp.int32),
+            best_q=best_q, best_h=best_h, best_k=best_k, best_e=best_e, win=win.astype(jnp.int32),
             total=total, polished=polished.astype(jnp.int32),
         )  # fmt: skip
 
@@ -241,8 +258,12 @@ def solve_targets(c, joints, kind, limits, t, q0, words, n_seeds, lanes, progres
     solved = first < none
     pick = jnp.where(solved, per_target(jnp.min, jnp.where(win & (s["k"] == first), lane, lanes)),
                      best_lane(s["best_h"], s["best_k"]))  # fmt: skip
-    q = [of_lane(jnp.where(solved, a, b), pick) for a, b in zip(s["q"], s["best_q"], strict=True)]
-    return q, jnp.sum(s["total"], axis=1)
+
+    def answer(now, best):  # per target, the picked lane's entries
+        return [of_lane(jnp.where(solved, a, b), pick) for a, b in zip(now, best, strict=True)]
+
+    errors = answer(squares(s["e"]), s["best_e"])
+    return answer(s["q"], s["best_q"]), jnp.sum(s["total"], axis=1), errors
 
 
 def launch_targets(settings, n_seeds) -> int:
@@ -274,7 +295,9 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     zeros).
 
     A program takes `block / lanes` targets (`opts.settings`: block, lanes, warps), one
-    GPU thread per lane. Returns (q (B, n), iterations (B,)).
+    GPU thread per lane. Returns (q (B, n), iterations (B,), pos_error (B,), rot_error
+    (B,)): the errors at q (m, rad; a position target's rotation error zero) of the
+    kernel's last residual there, not differentiable (`jaxkin._ik.solve.solve_batch`).
     """
     from jax.experimental import pallas as pl  # only where the kernel runs
 
@@ -307,7 +330,7 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     t = target.reshape(size, 3) if opts.kind == "position" else target[:, :3, :].reshape(size, 12)
     rows = t.shape[1]
     width = 1 << (rows + n + 1).bit_length()
-    answers = 1 << n.bit_length()  # q, then the iterations, then zeros
+    answers = 1 << (n + 2).bit_length()  # q, the iterations, pos2 and rot2, then zeros
 
     def blocked(x):  # (size, width) -> (launches, held, per, width)
         x = jnp.pad(x, ((0, pad), (0, 0)), mode="edge")
@@ -333,13 +356,13 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
             b = first + i * programs
             cols = [c[:, 0] for c in jax.lax.split(x_ref[b], (1,) * width, axis=1)]
             hi, lo = (c.astype(jnp.uint32) for c in cols[rows + n : rows + n + 2])
-            q, it = solve_targets(
+            q, it, errors = solve_targets(
                 const, joints, kind, limits, cols[:rows], cols[rows : rows + n],
                 (hi << 16) | lo, n_seeds, lanes, progress=settings.progress,
-                held_by=settings.held_by,
+                held_by=settings.held_by, once=stored if interpret else None,
             )  # fmt: skip
             zero = jnp.zeros_like(q[0])
-            out_ref[b] = tile(q + [it.astype(dt)] + [zero] * (answers - n - 1))
+            out_ref[b] = tile(q + [it.astype(dt)] + errors + [zero] * (answers - n - 3))
             return carry
 
         mine = (n_ref[0] - first + programs - 1) // programs  # this program's blocks
@@ -374,7 +397,8 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     out = out.reshape(launches * held * per, answers)[:size]
     if count is not None:  # the padding's rows were never written: zeros
         out = jnp.where((jnp.arange(size) < count)[:, None], out, jnp.zeros((), dt))
-    return out[:, :n], out[:, n].astype(jnp.int32)
+    pos, rot = jnp.sqrt(out[:, n + 1]), jnp.sqrt(out[:, n + 2])
+    return out[:, :n], out[:, n].astype(jnp.int32), pos, rot
 
 
 def available(method, fixed_step, chain, kernel=None) -> bool:

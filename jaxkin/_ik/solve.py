@@ -52,11 +52,7 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
     n = chain.dof
     dt = q0.dtype
     if opts.settings.kernel == "fused":  # every target's seeds side by side in one kernel
-        interpret = jax.default_backend() == "cpu"  # the tests' way to run it
-        return fused.solve(
-            opts, chain, target.target, q0, keys, tol_pos, tol_rot, max_iters,
-            interpret=interpret, count=count,
-        )  # fmt: skip
+        return _fused(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, count)[:2]
     if opts.restarts:
         box_lo, box_hi = (b.astype(dt) for b in seed_box(chain))
         drawn = draw(keys, opts.restarts, box_lo, box_hi)
@@ -86,6 +82,16 @@ def solve(opts: Options, chain, target, q0, keys, tol_pos, tol_rot, max_iters, s
     return pick(chain, opts, q, e, its, tol_pos, tol_rot, goal)
 
 
+def _fused(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters, count):
+    """`fused.solve` of a `Goal` (interpreted on a CPU, the tests' way to run it): (q,
+    iterations, pos_error, rot_error)."""
+    interpret = jax.default_backend() == "cpu"
+    return fused.solve(
+        opts, chain, target.target, q0, keys, tol_pos, tol_rot, max_iters,
+        interpret=interpret, count=count,
+    )  # fmt: skip
+
+
 def pick(chain, opts, q, e, its, tol_pos, tol_rot, goal=None):
     """Per target, the first attempt that converged, else the one of least cost:
     q (B, G, n), e (B, G, m) (weighted by `goal` (B, G, ...), if any), its (B, G) ->
@@ -105,12 +111,20 @@ def solve_batch(
 ):  # fmt: skip
     """`solve` over devices and chunks; the answers carry the implicit derivative of
     `jaxkin._ik.grad`. `target`: a `Goal` (B, ...); `count` (traced) or None: a padded
-    batch's real targets, the first `count` (one device, no chunks, the CPU's plan).
+    batch's real targets, the first `count` (one device, no chunks; `jk.ik` pads only a
+    batch called outside any trace, so never one that is differentiated).
 
     Returns (q (B, n), pos_error (B, *ee_shape), rot_error (B, *ee_shape), iterations (B,)).
     """
     # the loop is never differentiated: derivatives come from the optimality condition
     sg = jax.lax.stop_gradient
+    if count is not None and opts.settings.kernel == "fused":
+        # the kernel's own errors at its answers settle them: no kinematics evaluated
+        # again over the padded rows (12 of the solve's 18 kernels on a GPU), and no
+        # derivative to attach (see `count`)
+        q, its, pos, rot = _fused(opts, chain, target, q0, keys, tol_pos, tol_rot, max_iters,
+                                  count)  # fmt: skip
+        return q, pos, rot, its
     if count is None:
         q, its = _solve_chunks(
             opts, sg(chain), sg(target), sg(q0), keys, sg(tol_pos), sg(tol_rot), max_iters,
