@@ -148,3 +148,13 @@ def memory_bytes() -> int:
         return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
         return 1 << 40
+
+
+def finite_columns(rows):
+    """(B,) bool, traced: whether every entry of each column of `rows` (m, B) is finite,
+    as one elementwise expression (XLA fuses it into what reads it; a reduction over the
+    m entries would be a GPU kernel of its own)."""
+    finite = jnp.isfinite(rows[0])
+    for row in rows[1:]:
+        finite = finite & jnp.isfinite(row)
+    return finite

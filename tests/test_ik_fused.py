@@ -339,6 +339,12 @@ def test_ik_through_the_kernel(arm5, through_kernel):
     np.testing.assert_allclose(np.asarray(res.pos_error)[1:], err[1:], rtol=1e-9, atol=1e-12)
     # restarts: seeds beyond q0 were used (iterations of all seeds together)
     assert np.asarray(res.iterations)[2:].max() > 30
+    # the padded solve's answers come through one array (`api._pack`): each field keeps
+    # its dtype, and the status is the answer's (computed from it, not the solver's)
+    assert (res.success.dtype, res.iterations.dtype, res.status.dtype) == (bool, np.int32, np.int8)
+    status = np.asarray(res.status)
+    assert status[0] == jk.IKStatus.NONFINITE and status[1] == jk.IKStatus.BEYOND_REACH
+    np.testing.assert_array_equal(status == jk.IKStatus.CONVERGED, ok)
 
 
 def within(chain, q):

@@ -125,6 +125,16 @@ for SECTION in "$@"; do
             --runs 3 --cache-dir /tmp/jaxkin-cache
         run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         ;;
+    pack19)  # fewer kernels around the solve (the checks' numbers in one reduction, the
+        # answers as one array for the slicing): host A/B against .base, each program's
+        # launch and kernels, then the goals with the peer in the same run
+        host_ab
+        run dispatch-new python3 device/dispatch.py --n 2000 --hlo-dir "$OUT/hlo"
+        run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
+            --runs 3 --cache-dir /tmp/jaxkin-cache
+        run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
+        run goal $IK --n 2000,1e6 --jitted $PEER
+        ;;
     goal19)  # issue 19's goals at the defaults: first calls, a new process on the cache, the
         # steady rows judged by an fk not jaxkin's, and the peer in the same run
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \

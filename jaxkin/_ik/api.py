@@ -327,7 +327,8 @@ def ik(
         pending.found(stats)
         flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
                    chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
-        return _unpad(flat, size=size, batch=batch, options=launch)
+        layout = (chain.dof, chain.ee_shape) if _packs(opts) else None
+        return _unpad(flat, size=size, batch=batch, layout=layout, options=launch)
 
     if use_fused and top and chosen.kernel is None:  # the kernel by default
         result = _device.kernel_or_xla(solve, stacklevel=2)  # warns at jk.ik's caller
@@ -342,7 +343,8 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
     """The solve of checked arguments as one program (no eager operation left to compile
     op by op on a first call): the batch flattened, `solve_batch`, `success` and
     `status`, the `IKResult` in the batch's shape. `count` (traced) or None: the batch
-    is `_flatten`'s, padded, of which the first `count` targets are solved."""
+    is `_flatten`'s, padded, of which the first `count` targets are solved; on the fused
+    kernel its answers come as one array (`_pack`)."""
     dt = tol_pos.dtype
     size = math.prod(batch)
     if count is None:
@@ -363,6 +365,8 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
     if flat_w is not None:
         finite = finite & jnp.all(jnp.isfinite(flat_w), -1)
     code = ik_status(opts, chain, flat_t, q, success, tol_pos, finite, flat_w)
+    if count is not None and _packs(opts):
+        return _pack(q, pos, rot, its, code, success)
     return IKResult(
         q=q.reshape(batch + (chain.dof,)),
         success=success.reshape(batch),
@@ -390,12 +394,14 @@ def _flat_rows(chain, target, q0, weights, *, dtype, batch, tail, rows):
         flat_w = jnp.broadcast_to(weights, batch + tail_w).astype(dtype)
         flat_w = flat_w.reshape((size, math.prod(tail_w)))
 
-    def pad(x):  # (size, ...) -> (rows, ...), the last row repeated
-        if x is None or rows == size:
-            return x
-        return jnp.concatenate([x, jnp.repeat(x[-1:], rows - size, 0)])
+    return _pad(flat_t, rows), _pad(flat_q, rows), _pad(flat_w, rows)
 
-    return pad(flat_t), pad(flat_q), pad(flat_w)
+
+def _pad(x, rows):
+    """(size, ...) -> (rows, ...), the last row repeated (x None: None)."""
+    if x is None or rows == x.shape[0]:
+        return x
+    return jnp.concatenate([x, jnp.repeat(x[-1:], rows - x.shape[0], 0)])
 
 
 def _flatten(chain, target, q0, weights, *, options=(), **static):
@@ -406,17 +412,54 @@ def _flatten(chain, target, q0, weights, *, options=(), **static):
 
 
 def _flat_and_stats(chain, target, q0, weights, *, dtype, batch, tail, rows, check):
-    flat = _flat_rows(chain, target, q0, weights, dtype=dtype, batch=batch, tail=tail, rows=rows)
-    return flat, (None if check is None else checks.stats(chain, target, q0, check))
+    size = math.prod(batch)
+    flat = _flat_rows(chain, target, q0, weights, dtype=dtype, batch=batch, tail=tail, rows=size)
+    # the checks' numbers of the flat rows, before the padding: a target's poses are then
+    # q0's rows (one reduction for both), and their dtype the solve's (no less precise)
+    found = None if check is None else checks.stats(chain, flat[0], flat[1], check)
+    return tuple(_pad(x, rows) for x in flat), found
 
 
-def _unpad(result, *, size, batch, options=()):
-    """The first `size` rows of a padded solve's `IKResult`, in the batch's shape."""
-    return _jitted(_first_rows, options)(result, size=size, batch=batch)
+def _unpad(result, *, size, batch, layout=None, options=()):
+    """The first `size` rows of a padded solve's `IKResult` (or of its `_pack`, whose
+    `layout` is (n, ee_shape)), in the batch's shape."""
+    return _jitted(_first_rows, options)(result, size=size, batch=batch, layout=layout)
 
 
-def _first_rows(result, *, size, batch):
+def _first_rows(result, *, size, batch, layout):
+    if layout is not None:
+        result = _unpack(result[:size], *layout)
     return jax.tree_util.tree_map(lambda x: x[:size].reshape(batch + x.shape[1:]), result)
+
+
+def _packs(opts) -> bool:
+    """Whether a padded solve with `opts` returns its answers as one array (`_pack`): on
+    the fused GPU kernel, whose top-level call is paced by its programs' launches. The
+    slicing program then reads one array, and XLA makes 2 kernels of it instead of 6."""
+    return opts.settings.kernel == "fused"
+
+
+def _pack(q, pos, rot, its, code, success):
+    """Flat answers (B, ...) as one (B, n + 2 k + 3) array of q's dtype: q, pos_error and
+    rot_error (k each: the end effectors), iterations, status, success; exact, as the
+    fused kernel's iteration counts are (held in its float tile)."""
+    size, dt = q.shape[0], q.dtype
+    cols = [x.reshape(size, -1).astype(dt) for x in (q, pos, rot, its, code, success)]
+    return jnp.concatenate(cols, 1)
+
+
+def _unpack(packed, n, ee_shape):
+    """`_pack`'s array as the `IKResult` of flat rows."""
+    size, k = packed.shape[0], math.prod(ee_shape)
+    col = lambda i, m=1: packed[:, i : i + m]  # noqa: E731
+    return IKResult(
+        q=col(0, n),
+        success=col(n + 2 * k + 2)[:, 0] > 0,
+        pos_error=col(n, k).reshape((size,) + ee_shape),
+        rot_error=col(n + k, k).reshape((size,) + ee_shape),
+        iterations=col(n + 2 * k)[:, 0].astype(jnp.int32),
+        status=col(n + 2 * k + 1)[:, 0].astype(jnp.int8),
+    )
 
 
 def _program(options):
@@ -429,7 +472,7 @@ def _program(options):
 _STATIC = {
     _run: ("opts", "chunk_size", "batch", "tail"),
     _flat_and_stats: ("dtype", "batch", "tail", "rows", "check"),
-    _first_rows: ("size", "batch"),
+    _first_rows: ("size", "batch", "layout"),
 }
 
 

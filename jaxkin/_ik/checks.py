@@ -55,7 +55,7 @@ class Pending:
         got = np.asarray(self.stats, np.float64)
         if on_t and got.size > 1:  # the target's stats
             self.chain.judge_target_stats(got[:-1], kind, self.target.dtype)
-        if on_q and not got[-1]:
+        if on_q and got[-1] > 0:
             v.check_finite(np.asarray(self.q0), "q0")  # the offending values, for the message
 
 
@@ -86,14 +86,28 @@ def _on_accelerator(x) -> bool:
 
 
 def stats(chain, target, q0, spec):
-    """(k + 1,) float32, traced: the chain's `target_stats` of `target` where `spec` (a
-    `Pending.spec`) checks it (none where the chain has none for its kind), then whether
-    every entry of `q0` is finite (1 where `spec` does not check q0)."""
+    """(k + 1,) float32, traced: the maxima of the chain's `target_stats` of `target`
+    where `spec` (a `Pending.spec`) checks it (none where the chain has none for its
+    kind), then 1 where an entry of `q0` is not finite (0 where `spec` does not check q0).
+
+    Where the poses are q0's rows (a flat batch of one end effector: `jk.ik`'s padding
+    program passes it so), both are one reduction: one kernel on a GPU, whose host
+    launches each."""
     kind, on_t, on_q = spec
-    found = chain.target_stats(target, kind) if on_t else None
-    parts = [] if found is None else [found.astype(jnp.float32)]
-    finite = jnp.all(jnp.isfinite(q0)).astype(jnp.float32) if on_q else jnp.ones(())
-    return jnp.concatenate(parts + [finite[None]])
+    rows = chain.target_stats(target, kind) if on_t else None
+    rows = [] if rows is None else [rows.astype(jnp.float32)]
+    if on_q:
+        q = q0.reshape(-1, q0.shape[-1]).T  # (n, Q)
+        bad = (~v.finite_columns(q)).astype(jnp.float32)[None]
+        if rows and rows[0].shape[1] == bad.shape[1]:  # one reduction of both
+            return _top(jnp.concatenate(rows + [bad]))
+        return jnp.concatenate([_top(r) for r in rows + [bad]])
+    return jnp.concatenate([_top(r) for r in rows] + [jnp.zeros(1)])
+
+
+def _top(rows):
+    """The maxima (k,) of `rows` (k, P) over P (-inf where P is 0)."""
+    return jnp.max(rows, 1, initial=-jnp.inf)
 
 
 #: `stats` as a program of its own

@@ -141,14 +141,15 @@ class Chain:
         """Host-side checks of concrete targets beyond their shape (default: none)."""
 
     def target_stats(self, target, kind: str):
-        """`check_target`'s checks as a few numbers, traced: a (k,) array for
-        `judge_target_stats`, or None where there is nothing to check. A check of
-        targets on an accelerator computes them there, and only they come to the host."""
+        """`check_target`'s checks as a few numbers per pose, traced: a (k, P) array of
+        the P poses of `target`, whose maxima over P `judge_target_stats` judges, or None
+        where there is nothing to check. A check of targets on an accelerator computes
+        them there (`jaxkin._ik.checks`), and only the k maxima come to the host."""
         return None
 
     def judge_target_stats(self, stats, kind: str, dtype, name: str = "target") -> None:
-        """Raise as `check_target` would, from `target_stats` (a NumPy array) of targets
-        of `dtype`."""
+        """Raise as `check_target` would, from the maxima (k,) of `target_stats` (a NumPy
+        array) of targets of `dtype`."""
 
     def target_error(self, kind: str, target, pose):
         """The residual rows e (..., m) = target - pose, whose derivative along q is

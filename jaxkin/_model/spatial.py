@@ -42,11 +42,11 @@ class RigidPoses:
             check_rigid(target, name)
 
     def target_stats(self, target, kind):
-        return rigid_stats(target) if kind == "pose" else None
+        return rigid_rows(target) if kind == "pose" else None
 
     def judge_target_stats(self, stats, kind, dtype, name="target"):
-        if kind == "pose":
-            judge_rigid(stats, dtype, name)
+        if kind == "pose":  # the maxima of (|R^T R - I|, |last row - e4|, -det R)
+            judge_rigid(np.asarray(stats, np.float64) * [1.0, 1.0, -1.0], dtype, name)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -272,11 +272,18 @@ def _rigid_stats(rows, finite, xp):
     (16, B) of their entries, row-major; `finite` (B,) bool or None (all): the others are
     left out (taken as the identity). `xp`: numpy or jax.numpy.
 
-    Each pose's three numbers come first, elementwise, then one reduction over the poses
-    (min det as -max -det). Traced, XLA makes few kernels of it: the padding's program of
-    a top-level `jk.ik` on a GPU has 7, against 11 with a reduction per number, and each
-    costs the host a launch (bench/README.md, run 14). On the host, 1e6 float32 poses in
-    26-37 ms (2-core AMD EPYC), as with a reduction per number."""
+    Each pose's three numbers come first, elementwise (`_rigid_rows`), then one reduction
+    over the poses (min det as -max -det). On the host, 1e6 float32 poses in 26-37 ms
+    (2-core AMD EPYC), as with a reduction per number."""
+    top = xp.max(_rigid_rows(rows, finite, xp), 1)
+    return top * xp.asarray([1.0, 1.0, -1.0], top.dtype)
+
+
+def _rigid_rows(rows, finite, xp):
+    """(3, B): each pose's |R^T R - I|, |last row - (0, 0, 0, 1)| (largest entries) and
+    -det R, of `_rigid_stats`'s `rows` and `finite`. Traced, XLA makes one kernel of these
+    and their reduction (a top-level `jk.ik` on a GPU launches each kernel from the host:
+    bench/README.md, runs 14 and 15)."""
     if finite is not None:
         eye = xp.asarray(np.eye(4).reshape(16, 1), rows.dtype)
         rows = xp.where(finite[None], rows, eye)
@@ -291,8 +298,7 @@ def _rigid_stats(rows, finite, xp):
     det = (x[0] * (y[1] * z[2] - y[2] * z[1]) - x[1] * (y[0] * z[2] - y[2] * z[0])
            + x[2] * (y[0] * z[1] - y[1] * z[0]))  # fmt: skip
     last = xp.max(xp.abs(rows[12:] - xp.asarray([[0.0], [0.0], [0.0], [1.0]], rows.dtype)), 0)
-    top = xp.max(xp.stack([ortho, last, -det]), 1)
-    return top * xp.asarray([1.0, 1.0, -1.0], top.dtype)
+    return xp.stack([ortho, last, -det])
 
 
 #: the most poses that `check_rigid` checks as batched matrix products (best of 5 on a
@@ -310,10 +316,17 @@ def _small_stats(poses):
     return np.array([ortho, last, np.linalg.det(r).min(initial=1.0)])
 
 
+def rigid_rows(target):
+    """`_rigid_rows` of (..., 4, 4) float targets, traced (NaN or inf poses left out):
+    (3, P) for the P poses."""
+    rows = target.reshape(-1, 16).T
+    return _rigid_rows(rows, v.finite_columns(rows), jnp)
+
+
 def rigid_stats(target):
     """`_rigid_stats` of (..., 4, 4) float targets, traced (NaN or inf poses left out)."""
-    t = target.reshape(-1, 16)
-    return _rigid_stats(t.T, jnp.all(jnp.isfinite(t), 1), jnp)
+    top = jnp.max(rigid_rows(target), 1)
+    return top * jnp.asarray([1.0, 1.0, -1.0], top.dtype)
 
 
 #: `rigid_stats` where the targets lie
