@@ -94,20 +94,29 @@ def stats(chain, target, q0, spec):
     program passes it so), both are one reduction: one kernel on a GPU, whose host
     launches each."""
     kind, on_t, on_q = spec
-    rows = chain.target_stats(target, kind) if on_t else None
-    rows = [] if rows is None else [rows.astype(jnp.float32)]
+    found = chain.target_stats(target, kind) if on_t else None
+    parts = [] if found is None else [[x.astype(jnp.float32) for x in found]]
     if on_q:
         q = q0.reshape(-1, q0.shape[-1]).T  # (n, Q)
-        bad = (~v.finite_columns(q)).astype(jnp.float32)[None]
-        if rows and rows[0].shape[1] == bad.shape[1]:  # one reduction of both
-            return _top(jnp.concatenate(rows + [bad]))
-        return jnp.concatenate([_top(r) for r in rows + [bad]])
-    return jnp.concatenate([_top(r) for r in rows] + [jnp.zeros(1)])
+        bad = [(~v.finite_columns(q)).astype(jnp.float32)]
+        if parts and parts[0][0].shape == bad[0].shape:  # one reduction of both
+            parts = [parts[0] + bad]
+        else:
+            parts.append(bad)
+    else:
+        parts.append([jnp.zeros(1)])
+    return jnp.concatenate([_maxima(p) for p in parts])
 
 
-def _top(rows):
-    """The maxima (k,) of `rows` (k, P) over P (-inf where P is 0)."""
-    return jnp.max(rows, 1, initial=-jnp.inf)
+def _maxima(rows):
+    """The maxima (k,) of k (P,) arrays (-inf where P is 0), as one reduction of one
+    elementwise expression (a stack would be a kernel of its own on a GPU)."""
+    size = rows[0].shape[0]
+    which = jax.lax.broadcasted_iota(jnp.int32, (len(rows), size), 0)
+    stacked = rows[-1][None]
+    for i in reversed(range(len(rows) - 1)):
+        stacked = jnp.where(which == i, rows[i][None], stacked)
+    return jnp.max(stacked, 1, initial=-jnp.inf)
 
 
 #: `stats` as a program of its own

@@ -339,9 +339,11 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     halves = jnp.stack([words >> 16, words & 0xFFFF], 1).astype(dt)
     x = jnp.concatenate([t.astype(dt), q0, halves, jnp.zeros((size, width - rows - n - 2), dt)], 1)
     x = blocked(x)
-    # the blocks each launch solves (every block of a padded batch's `count` targets)
-    solved = need if count is None else (count + per - 1) // per
-    blocks = jnp.clip(solved - held * jnp.arange(launches, dtype=jnp.int32), 0, held)
+    # the targets left at each launch's start (a padded batch's `count`): the kernel solves
+    # every block of them, up to its `held` (worked out in the kernel, where it is no
+    # kernel launch of its own before the solve's)
+    total = jnp.asarray(size if count is None else count, jnp.int32).reshape(1)
+    left = total if launches == 1 else total - held * per * jnp.arange(launches, dtype=jnp.int32)
     consts = constants(chain, dt, tol_pos, tol_rot, max_iters)
     joints, kind, limits = chain.joints, opts.kind, opts.limits
 
@@ -365,7 +367,8 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
             out_ref[b] = tile(q + [it.astype(dt)] + errors + [zero] * (answers - n - 3))
             return carry
 
-        mine = (n_ref[0] - first + programs - 1) // programs  # this program's blocks
+        blocks = jnp.clip((n_ref[0] + per - 1) // per, 0, held)  # the launch's
+        mine = (blocks - first + programs - 1) // programs  # this program's
         jax.lax.fori_loop(0, mine, block, 0)
 
     params = {}
@@ -386,10 +389,10 @@ def solve(opts, chain, target, q0, words, tol_pos, tol_rot, max_iters, interpret
     )
 
     def one(args):
-        blocks, x = args
-        return launch(blocks[None], consts, x)
+        left, x = args
+        return launch(left.reshape(1), consts, x)
 
-    parts = (blocks, x)
+    parts = (left, x)
     if launches == 1:
         out = one(tuple(a[0] for a in parts))[None]
     else:

@@ -141,7 +141,7 @@ class Chain:
         """Host-side checks of concrete targets beyond their shape (default: none)."""
 
     def target_stats(self, target, kind: str):
-        """`check_target`'s checks as a few numbers per pose, traced: a (k, P) array of
+        """`check_target`'s checks as a few numbers per pose, traced: k (P,) arrays of
         the P poses of `target`, whose maxima over P `judge_target_stats` judges, or None
         where there is nothing to check. A check of targets on an accelerator computes
         them there (`jaxkin._ik.checks`), and only the k maxima come to the host."""
