@@ -135,6 +135,11 @@ for SECTION in "$@"; do
         run compile-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jaxkin-cache
         run goal $IK --n 2000,1e6 --jitted $PEER
         ;;
+    fewer19)  # the padding's and the solve's kernels before the fused kernel fewer: the
+        # host A/B against .base with more calls a process, and each program's kernels
+        host_ab --runs 200
+        run dispatch-new python3 device/dispatch.py --n 2000 --hlo-dir "$OUT/hlo"
+        ;;
     goal19)  # issue 19's goals at the defaults: first calls, a new process on the cache, the
         # steady rows judged by an fk not jaxkin's, and the peer in the same run
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
