@@ -140,6 +140,10 @@ for SECTION in "$@"; do
         host_ab --runs 200
         run dispatch-new python3 device/dispatch.py --n 2000 --hlo-dir "$OUT/hlo"
         ;;
+    bw19)  # what bandwidth each kind of traffic gets on the card (copy, read only, write
+        # only, planar 3R's mix), the fk kernels beside them, in turns in one process
+        run bandwidth python3 device/bandwidth.py --batch 1e7 --runs 20
+        ;;
     goal19)  # issue 19's goals at the defaults: first calls, a new process on the cache, the
         # steady rows judged by an fk not jaxkin's, and the peer in the same run
         run compile python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \

@@ -214,8 +214,10 @@ def ik(
     **On a GPU:** LM on a spatial chain runs as one fused kernel (`jaxkin._ik.fused`):
     a target's seeds run side by side on 8 lanes and stop at the lowest seed that
     converges, which is the answer (as on a CPU), so `iterations` counts the work of all
-    lanes. Every batch size launches the same kernel (a large batch in turns), which XLA
-    compiles once and keeps in a file: beside JAX's persistent compilation cache
+    lanes; called outside any jit, `pos_error`, `rot_error` and `success` come from the
+    kernel's own residual at the answer (its last evaluation there). Every batch size
+    launches the same kernel (a large batch in turns), which XLA compiles once and keeps
+    in a file: beside JAX's persistent compilation cache
     (`jax.config.update("jax_compilation_cache_dir", path)`, which keeps whole compiled
     programs for later runs) where that is set, else for the process. The environment
     variable ``JAXKIN_IK_KERNEL=xla`` turns the kernel off
