@@ -437,14 +437,14 @@ def _first_rows(result, *, size, batch, layout):
 def _packs(opts) -> bool:
     """Whether a padded solve with `opts` returns its answers as one array (`_pack`): on
     the fused GPU kernel, whose top-level call is paced by its programs' launches. The
-    slicing program then reads one array, and XLA makes 2 kernels of it instead of 6."""
+    slicing program then reads one array, and XLA makes 4 kernels of it instead of 6."""
     return opts.settings.kernel == "fused"
 
 
 def _pack(q, pos, rot, its, code, success):
     """Flat answers (B, ...) as one (B, n + 2 k + 3) array of q's dtype: q, pos_error and
-    rot_error (k each: the end effectors), iterations, status, success; exact, as the
-    fused kernel's iteration counts are (held in its float tile)."""
+    rot_error (k each: the end effectors), iterations, status, success; exact (iteration
+    counts up to 2^24 in float32, as the fused kernel's own float tile holds them)."""
     size, dt = q.shape[0], q.dtype
     cols = [x.reshape(size, -1).astype(dt) for x in (q, pos, rot, its, code, success)]
     return jnp.concatenate(cols, 1)

@@ -91,8 +91,8 @@ def stats(chain, target, q0, spec):
     kind), then 1 where an entry of `q0` is not finite (0 where `spec` does not check q0).
 
     Where the poses are q0's rows (a flat batch of one end effector: `jk.ik`'s padding
-    program passes it so), both are one reduction: one kernel on a GPU, whose host
-    launches each."""
+    program passes it so), both are one reduction: two kernels on a GPU (the numbers and
+    their reduction), whose host launches each."""
     kind, on_t, on_q = spec
     found = chain.target_stats(target, kind) if on_t else None
     parts = [] if found is None else [[x.astype(jnp.float32) for x in found]]
@@ -110,7 +110,8 @@ def stats(chain, target, q0, spec):
 
 def _maxima(rows):
     """The maxima (k,) of k (P,) arrays (-inf where P is 0), as one reduction of one
-    elementwise expression (a stack would be a kernel of its own on a GPU)."""
+    elementwise expression (a stack and a select of whole poses were a kernel each on a
+    GPU)."""
     size = rows[0].shape[0]
     which = jax.lax.broadcasted_iota(jnp.int32, (len(rows), size), 0)
     stacked = rows[-1][None]

@@ -17,7 +17,6 @@ and runs the joints as a `lax.scan`, so each frame is computed once and stored
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -279,36 +278,34 @@ def _rigid_stats(rows, finite, xp):
     if finite is not None:  # NumPy warns on inf - inf: the poses replaced, not the numbers
         eye = xp.asarray(np.eye(4).reshape(16, 1), rows.dtype)
         rows = xp.where(finite[None], rows, eye)
-    top = xp.max(xp.stack(_rigid_rows(rows)), 1)
+    top = xp.max(xp.stack(_rigid_rows(rows, xp)), 1)
     return top * xp.asarray([1.0, 1.0, -1.0], top.dtype)
 
 
-def _rigid_rows(rows, finite=None):
+def _rigid_rows(rows, xp, finite=None):
     """[ortho, last, -det] (B,) each: each pose's |R^T R - I| and |last row - (0, 0, 0,
     1)| (largest entries) and -det R, of `_rigid_stats`'s `rows`, elementwise; `finite`
     (B,) bool or None: the numbers of the others those of the identity. Traced, XLA makes
-    one kernel of these and their reduction (`jaxkin._ik.checks.stats`; a top-level
-    `jk.ik` on a GPU launches each kernel from the host: bench/README.md, runs 14 and
-    15)."""
+    two kernels of these and their reduction with q0's check (`jaxkin._ik.checks.stats`),
+    against 7 with a reduction per number and the poses replaced; a top-level `jk.ik` on
+    a GPU launches each kernel from the host (bench/README.md, runs 14 to 17)."""
     col = [[rows[4 * i + j] for i in range(3)] for j in range(3)]  # col[j][i] = R_ij
-    errs = [abs(col[a][0] * col[b][0] + col[a][1] * col[b][1] + col[a][2] * col[b][2] - (a == b))
-            for a in range(3) for b in range(a, 3)]  # fmt: skip
+    ortho = last = None
+    for a in range(3):
+        for b in range(a, 3):
+            dot = col[a][0] * col[b][0] + col[a][1] * col[b][1] + col[a][2] * col[b][2]
+            err = abs(dot - (a == b))
+            ortho = err if ortho is None else xp.maximum(ortho, err)
     x, y, z = col
     det = (x[0] * (y[1] * z[2] - y[2] * z[1]) - x[1] * (y[0] * z[2] - y[2] * z[0])
            + x[2] * (y[0] * z[1] - y[1] * z[0]))  # fmt: skip
-    last = [abs(rows[12 + i] - (i == 3)) for i in range(4)]
-    out = [functools.reduce(_maximum, errs), functools.reduce(_maximum, last), -det]
+    for i in range(4):  # entry by entry: a reduction over them would be a GPU kernel
+        err = abs(rows[12 + i] - (i == 3))
+        last = err if last is None else xp.maximum(last, err)
+    out = [ortho, last, -det]
     if finite is None:
         return out
-    return [_select(finite, v, ident) for v, ident in zip(out, (0.0, 0.0, -1.0), strict=True)]
-
-
-def _maximum(a, b):
-    return np.maximum(a, b) if isinstance(a, np.ndarray) else jnp.maximum(a, b)
-
-
-def _select(mask, a, b):
-    return np.where(mask, a, b) if isinstance(a, np.ndarray) else jnp.where(mask, a, b)
+    return [xp.where(finite, v, ident) for v, ident in zip(out, (0.0, 0.0, -1.0), strict=True)]
 
 
 #: the most poses that `check_rigid` checks as batched matrix products (best of 5 on a
@@ -330,7 +327,7 @@ def rigid_rows(target):
     """`_rigid_rows` of (..., 4, 4) float targets, traced (NaN or inf poses left out):
     3 (P,) arrays for the P poses."""
     rows = target.reshape(-1, 16).T
-    return _rigid_rows(rows, v.finite_columns(rows))
+    return _rigid_rows(rows, jnp, v.finite_columns(rows))
 
 
 def rigid_stats(target):
