@@ -430,7 +430,7 @@ def _unpad(result, *, size, batch, layout=None, options=()):
 
 def _first_rows(result, *, size, batch, layout):
     if layout is not None:
-        result = _unpack(result[:size], *layout)
+        result = _unpack(result, *layout)
     return jax.tree_util.tree_map(lambda x: x[:size].reshape(batch + x.shape[1:]), result)
 
 

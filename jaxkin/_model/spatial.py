@@ -332,8 +332,8 @@ def rigid_rows(target):
 
 def rigid_stats(target):
     """`_rigid_stats` of (..., 4, 4) float targets, traced (NaN or inf poses left out)."""
-    top = jnp.max(jnp.stack(rigid_rows(target)), 1)
-    return top * jnp.asarray([1.0, 1.0, -1.0], top.dtype)
+    rows = target.reshape(-1, 16).T
+    return _rigid_stats(rows, v.finite_columns(rows), jnp)
 
 
 #: `rigid_stats` where the targets lie
