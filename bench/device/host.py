@@ -129,8 +129,10 @@ def steady_rows(chain, t, q, lanes, runs):
         return jk.ik(chain, t, q, restarts=32).q
 
     jitted = jax.jit(lambda t, q: jk.ik(chain, t, q, restarts=32).q)
+    whole = jax.jit(lambda t, q: jk.ik(chain, t, q, restarts=32))
     row(f"batch {n}, top level", top, runs)
     row(f"batch {n}, in a jit", lambda: jitted(t, q), runs)
+    row(f"batch {n}, in a jit, the whole IKResult", lambda: whole(t, q), runs)
     for k in lanes:
         with settings(lanes=k):
             at_k = jax.jit(lambda t, q: jk.ik(chain, t, q, restarts=32).q)
