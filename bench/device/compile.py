@@ -71,28 +71,6 @@ def _time_triton():
     triton.compile = timed
 
 
-def _memo_lowering():
-    """Memoize Pallas' lowering of a kernel's jaxpr to Triton IR by the jaxpr (an
-    experiment: every outer program that holds the same kernel lowers it once)."""
-    from jax._src.pallas.triton import lowering
-
-    lower = lowering.lower_jaxpr_to_triton_module
-    memo = {}
-
-    def memoized(jaxpr, *args, **kwargs):
-        key = (id(jaxpr), tuple(id(a) if not isinstance(a, (int, str, type(None))) else a
-                                for a in args[:1]) + tuple(a for a in args[1:] if isinstance(a, (int, str))))
-        hit = memo.get(key)
-        if hit is None:
-            hit = memo[key] = (jaxpr, lower(jaxpr, *args, **kwargs))
-            print("lowering memo: miss", flush=True)
-        else:
-            print("lowering memo: hit", flush=True)
-        return hit[1]
-
-    lowering.lower_jaxpr_to_triton_module = memoized
-
-
 def problem(n):
     urdf = panda_urdf()
     chain = jk.load(urdf, ee="panda_link8")
@@ -125,10 +103,7 @@ def main() -> None:
     parser.add_argument(
         "--no-kernel-file", action="store_true", help="XLA's kernel file off (Settings)"
     )
-    parser.add_argument("--memo-lowering", action="store_true")
     args = parser.parse_args()
-    if args.memo_lowering:
-        _memo_lowering()
     if args.cache_dir:
         jax.config.update("jax_compilation_cache_dir", args.cache_dir)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

@@ -206,36 +206,6 @@ for SECTION in "$@"; do
     replay-short)  # the replay at both ends, few runs (the kernel's step in two parts)
         run replay python3 bench_replay.py --sizes 1024,65536 --runs 3
         ;;
-    one19)  # the padded solve as one program per batch size (padding, solve, slicing
-        # together; the kernel from XLA's kernel file) against three programs: first calls
-        # at new sizes, the steady rows, the lowering memoized, command buffers
-        for p in three one; do
-            run compile-$p env JAXKIN_IK_PROGRAMS=$p python3 device/compile.py \
-                --sizes 2000,2001,5000 --steady 2000 --runs 50
-        done
-        run compile-one-memo python3 device/compile.py --sizes 2000,2001,5000 --memo-lowering
-        run compile-one-cb env JAXKIN_CB=1 python3 device/compile.py --sizes 2000,2001 \
-            --steady 2000 --runs 50
-        for p in one three two one three two; do
-            run host-$p env JAXKIN_IK_PROGRAMS=$p python3 device/host.py --n 2000 --runs 200 \
-                --top 8 --profile-calls 100
-        done
-        run compile-one-c1 python3 device/compile.py --sizes 2000 --steady 1000000 --runs 3 \
-            --cache-dir /tmp/jaxkin-cache
-        run compile-one-c2 python3 device/compile.py --sizes 2000,2001 --cache-dir /tmp/jaxkin-cache
-        ;;
-    exact19)  # one program at the batch's own size (the caller's-jit program, top level),
-        # command buffers on and off, against three padded programs
-        for cb in 1 0; do
-            run compile-exact-cb$cb env JAXKIN_IK_PROGRAMS=exact JAXKIN_CB=$cb \
-                python3 device/compile.py --sizes 2000,2001,5000 --memo-lowering
-        done
-        for p in exact-cb1 three exact-cb0 exact-cb1 three; do
-            cb=0; [ "$p" = exact-cb1 ] && cb=1
-            run host-$p env JAXKIN_IK_PROGRAMS=${p%-cb?} JAXKIN_CB=$cb python3 device/host.py \
-                --n 2000 --runs 200 --top 8 --profile-calls 100
-        done
-        ;;
     *)
         echo "unknown section $SECTION"
         ;;

@@ -313,27 +313,12 @@ def ik(
         rows = plan.padded(settings, size, restarts + 1) if top and chunk_size is None else None
         if rows is not None and jax.device_count() > 1:
             rows = None  # a batch laid across devices is solved as it is
-        if _ONE_PROGRAM() == "exact":
-            rows = None
         options = plan.compile_options(settings, rows or min(size, chunk_size or size))
         run = _program(options if top else ())
         if rows is None:
             pending.dispatch()  # the checks' program, ahead of the solve
             return run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
                        batch=batch, tail=tail)  # fmt: skip
-        layout = (chain.dof, chain.ee_shape) if _packs(opts) else None
-        if _packs(opts) and _ONE_PROGRAM() != "three":
-            two = _ONE_PROGRAM() == "two"
-            if two:
-                pending.dispatch()
-            out, stats = _jitted(_whole, options)(
-                opts, chain, target, q0, weights, *args, scalar(size, np.int32),
-                dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows,
-                check=None if two else pending.spec, layout=layout,
-            )  # fmt: skip
-            if not two:
-                pending.found(stats)
-            return out
         # a bucket's program: the batch flattened and padded to `rows` (and the checks'
         # numbers), solved, then sliced
         launch = plan.launch_options(settings)
@@ -344,6 +329,7 @@ def ik(
         pending.found(stats)
         flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
                    chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
+        layout = (chain.dof, chain.ee_shape) if _packs(opts) else None
         return _unpad(flat, size=size, batch=batch, layout=layout, options=launch)
 
     if use_fused and top and chosen.kernel is None:  # the kernel by default
@@ -391,22 +377,6 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
         iterations=its.reshape(batch),
         status=code.reshape(batch),
     )
-
-
-def _ONE_PROGRAM():
-    import os
-
-    return os.environ.get("JAXKIN_IK_PROGRAMS", "one")
-
-
-def _whole(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active,
-           count, *, dtype, batch, tail, rows, check, layout):  # fmt: skip
-    (flat_t, flat_q, flat_w), stats = _flat_and_stats(
-        chain, target, q0, weights, dtype=dtype, batch=batch, tail=tail, rows=rows, check=check
-    )
-    flat = _run(opts, chain, flat_t, flat_q, flat_w, key, tol_pos, tol_rot, max_iters, step,
-                active, count, chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
-    return _first_rows(flat, size=math.prod(batch), batch=batch, layout=layout), stats
 
 
 def _flat_rows(chain, target, q0, weights, *, dtype, batch, tail, rows):
@@ -505,7 +475,6 @@ _STATIC = {
     _run: ("opts", "chunk_size", "batch", "tail"),
     _flat_and_stats: ("dtype", "batch", "tail", "rows", "check"),
     _first_rows: ("size", "batch", "layout"),
-    _whole: ("opts", "dtype", "batch", "tail", "rows", "check", "layout"),
 }
 
 

@@ -70,10 +70,6 @@ def launch_options(settings) -> tuple[tuple[str, object], ...]:
     """XLA's compile options for the programs of a top-level solve with `settings`
     (resolved) that are launched one after another: the fused GPU kernel's without
     command buffers (`NO_COMMAND_BUFFERS`), else none."""
-    import os
-
-    if os.environ.get("JAXKIN_CB") == "1":
-        return ()
     if settings.kernel == "fused" and jax.default_backend() == "gpu":
         return tuple(NO_COMMAND_BUFFERS.items())
     return ()
