@@ -69,6 +69,10 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=3)
     parser.add_argument("--top", type=int, default=25)
     parser.add_argument("--top-level", action="store_true", help="ik: jk.ik itself, not in a jit")
+    parser.add_argument(
+        "--timeline", action="store_true",
+        help="the last traced call's host and device events in the order they start",
+    )  # fmt: skip
     add_unroll_option(parser)
     args = parser.parse_args()
     make = ik_call if args.what == "ik" else fk_call
@@ -91,6 +95,8 @@ def main() -> None:
     )
     planes = list(data.planes)
     print("planes:", ", ".join(f"{p.name} ({len(list(p.lines))} lines)" for p in planes))
+    if args.timeline:
+        timeline(planes)
     for plane in planes:
         if not plane.name.startswith("/device:"):
             continue
@@ -112,6 +118,35 @@ def main() -> None:
                     f"  {ns / args.calls / 1e3:10.1f} us  {count[name] / args.calls:7.0f} x  "
                     f"{ns / count[name] / 1e3:8.2f} us  {name[:110]}"
                 )
+
+
+def timeline(planes, gap_ns=300_000, host_min_ns=3_000):
+    """The last call's events, host and device, by start (one clock): the device's
+    kernels grouped into calls by idle gaps of `gap_ns`; the host's events of at least
+    `host_min_ns` from the end of the call before, so that the launches that lead to the
+    first kernel show."""
+    device, host = [], []
+    for plane in planes:
+        into = device if plane.name.startswith("/device:") else host
+        for line in plane.lines:
+            for ev in line.events:
+                into.append((ev.start_ns, ev.duration_ns, f"{line.name}: {ev.name}"))
+    device.sort()
+    if not device:
+        return
+    calls = [[device[0]]]
+    for ev in device[1:]:
+        prev = max(e[0] + e[1] for e in calls[-1])
+        (calls.append([ev]) if ev[0] - prev > gap_ns else calls[-1].append(ev))
+    last = calls[-1]
+    since = max(e[0] + e[1] for e in calls[-2]) if len(calls) > 1 else last[0][0] - 3_000_000
+    until = max(e[0] + e[1] for e in last)
+    shown = [("device", *e) for e in last]
+    shown += [("host", *e) for e in host if since <= e[0] <= until and e[1] >= host_min_ns]
+    shown.sort(key=lambda e: e[1])
+    print(f"\nthe last call's timeline ({len(calls)} calls traced), us from the call before's end:")
+    for where, start, dur, name in shown[:150]:
+        print(f"  {(start - since) / 1e3:9.1f} +{dur / 1e3:8.1f}  {where:6s} {name[:120]}")
 
 
 if __name__ == "__main__":
