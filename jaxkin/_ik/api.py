@@ -317,11 +317,8 @@ def ik(
         run = _program(options if top else ())
         if rows is None:
             pending.dispatch()  # the checks' program, ahead of the solve
-            out = run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
-                      batch=batch, tail=tail)  # fmt: skip
-            pending.fetch("solve")
-            pending.fetch("slicing")
-            return out
+            return run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
+                       batch=batch, tail=tail)  # fmt: skip
         # a bucket's program: the batch flattened and padded to `rows` (and the checks'
         # numbers), solved, then sliced
         launch = plan.launch_options(settings)
@@ -332,11 +329,8 @@ def ik(
         pending.found(stats)
         flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
                    chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
-        pending.fetch("solve")
         layout = (chain.dof, chain.ee_shape) if _packs(opts) else None
-        out = _unpad(flat, size=size, batch=batch, layout=layout, options=launch)
-        pending.fetch("slicing")
-        return out
+        return _unpad(flat, size=size, batch=batch, layout=layout, options=launch)
 
     if use_fused and top and chosen.kernel is None:  # the kernel by default
         result = _device.kernel_or_xla(solve, stacklevel=2)  # warns at jk.ik's caller

@@ -43,15 +43,8 @@ class Pending:
         where the copy started there, 0.12 to 0.20 ms so, in a `jk.ik` of 2000 Panda
         poses on an H100; bench/README.md, run 7)."""
         self.stats = stats
-        self.fetch("padding")
-
-    def fetch(self, at):
-        import os
-
-        if os.environ.get("JAXKIN_CHECKS_COPY", "padding") != at:
-            return
-        if self.stats is not None:
-            self.stats.copy_to_host_async()
+        if stats is not None:
+            stats.copy_to_host_async()
 
     def finish(self):
         """Read `stats` (the one copy to the host) and raise the first check that fails."""
