@@ -215,13 +215,6 @@ for SECTION in "$@"; do
         run profile-slicing env JAXKIN_CHECKS_COPY=slicing python3 device/profile.py ik \
             --n 2000 --max-iters 100 --calls 5 --timeline --top 6 --top-level
         ;;
-    pinned19)  # the checks' numbers written to pinned host memory by the padding's
-        # program (no copy of their own to launch) against their copy started after it
-        for v in 1 0 1 0; do
-            run host-stats-host$v env JAXKIN_STATS_HOST=$v python3 device/host.py --n 2000 \
-                --runs 300 --top 6 --profile-calls 50
-        done
-        ;;
     *)
         echo "unknown section $SECTION"
         ;;

@@ -410,22 +410,7 @@ def _flatten(chain, target, q0, weights, *, options=(), **static):
     """`_flat_rows` as a program of its own, for a padded solve, and the `checks.stats`
     of the same arguments for `static["check"]` (a `checks.Pending.spec`; None: none),
     one program fewer to launch; compiled with XLA's `options` (`_jitted`)."""
-    import os
-
-    if os.environ.get("JAXKIN_STATS_HOST") == "1" and static["check"] is not None:
-        return _to_host(options, jax.config.jax_default_device)(chain, target, q0, weights,
-                                                               **static)  # fmt: skip
     return _jitted(_flat_and_stats, options)(chain, target, q0, weights, **static)
-
-
-@functools.cache
-def _to_host(options, device):
-    from jax.sharding import SingleDeviceSharding
-
-    device = device or jax.devices()[0]
-    out = (SingleDeviceSharding(device), SingleDeviceSharding(device, memory_kind="pinned_host"))
-    return jax.jit(_flat_and_stats, static_argnames=_STATIC[_flat_and_stats],
-                   compiler_options=dict(options) or None, out_shardings=out)  # fmt: skip
 
 
 def _flat_and_stats(chain, target, q0, weights, *, dtype, batch, tail, rows, check):

@@ -43,7 +43,7 @@ class Pending:
         where the copy started there, 0.12 to 0.20 ms so, in a `jk.ik` of 2000 Panda
         poses on an H100; bench/README.md, run 7)."""
         self.stats = stats
-        if stats is not None and getattr(stats.sharding, "memory_kind", None) != "pinned_host":
+        if stats is not None:
             stats.copy_to_host_async()
 
     def finish(self):
