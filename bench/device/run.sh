@@ -206,15 +206,6 @@ for SECTION in "$@"; do
     replay-short)  # the replay at both ends, few runs (the kernel's step in two parts)
         run replay python3 bench_replay.py --sizes 1024,65536 --runs 3
         ;;
-    copy19)  # where the checks' copy to the host starts: after the padding (before),
-        # after the solve's launch, after the slicing's, or never (finish reads it)
-        for at in padding solve slicing read padding solve slicing read; do
-            run host-$at env JAXKIN_CHECKS_COPY=$at python3 device/host.py --n 2000 \
-                --runs 300 --top 6 --profile-calls 100
-        done
-        run profile-slicing env JAXKIN_CHECKS_COPY=slicing python3 device/profile.py ik \
-            --n 2000 --max-iters 100 --calls 5 --timeline --top 6 --top-level
-        ;;
     *)
         echo "unknown section $SECTION"
         ;;
