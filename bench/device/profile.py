@@ -3,11 +3,13 @@
     python3 bench/device/profile.py ik --n 2000       # Panda IK (bench_ik's problem)
     python3 bench/device/profile.py fk --n 10000000   # Panda fk, all frames
     python3 bench/device/profile.py ik --n 2000 --top-level   # jk.ik as a script calls it
+    python3 bench/device/profile.py ik --n 2000 --top-level --timeline   # and in order
 
 Traces a few steady calls with `jax.profiler.trace`, reads the trace back with
 `jax.profiler.ProfileData` (no TensorBoard needed) and prints, per device plane, the
 busy time (sum of kernel durations) against the wall time, and the kernels that take
-the most time, with their counts.
+the most time, with their counts; `--timeline`: the last call's host and GPU events in
+the order they start (what the host does before and after each kernel).
 """
 
 from __future__ import annotations
@@ -134,13 +136,15 @@ def timeline(planes, gap_ns=300_000, host_min_ns=3_000):
     device.sort()
     if not device:
         return
-    calls = [[device[0]]]
+    calls, ends = [[device[0]]], [device[0][0] + device[0][1]]
     for ev in device[1:]:
-        prev = max(e[0] + e[1] for e in calls[-1])
-        (calls.append([ev]) if ev[0] - prev > gap_ns else calls[-1].append(ev))
-    last = calls[-1]
-    since = max(e[0] + e[1] for e in calls[-2]) if len(calls) > 1 else last[0][0] - 3_000_000
-    until = max(e[0] + e[1] for e in last)
+        if ev[0] - ends[-1] > gap_ns:  # the GPU idle long enough: the next call
+            calls.append([])
+            ends.append(0)
+        calls[-1].append(ev)
+        ends[-1] = max(ends[-1], ev[0] + ev[1])
+    last, until = calls[-1], ends[-1]
+    since = ends[-2] if len(calls) > 1 else last[0][0] - 3_000_000
     shown = [("device", *e) for e in last]
     shown += [("host", *e) for e in host if since <= e[0] <= until and e[1] >= host_min_ns]
     shown.sort(key=lambda e: e[1])
