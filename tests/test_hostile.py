@@ -491,14 +491,23 @@ def test_ik_checks_accelerator_arrays_where_they_lie(arm5_pose, defect, chunk, m
         q0[1, 2] = np.nan
     monkeypatch.setattr(checks, "_on_accelerator", lambda x: isinstance(x, jax.Array))
     monkeypatch.setattr(spatial, "check_rigid", lambda *a: pytest.fail("a host check"))
+    kinds, found = [], checks.Pending.found
+    monkeypatch.setattr(
+        checks.Pending, "found",
+        lambda self, stats: kinds.append(stats.sharding.memory_kind) or found(self, stats),
+    )  # fmt: skip
     t, q = jnp.asarray(poses), jnp.asarray(q0)
+    # the padding's program writes the numbers to host memory; the checks' own, to the device's
+    expect = ["pinned_host" if chunk is None else t.sharding.memory_kind]
     if defect in ("scaled", "nan-q0"):
         which = "target" if defect == "scaled" else "q0"
         with raises(which, "rotation" if defect == "scaled" else "finite"):
             jk.ik(chain, t, q, chunk_size=chunk, **IK)
+        assert kinds == expect
         return
     res = jk.ik(chain, t, q, chunk_size=chunk, **IK)
     assert bool(res.success[0]) and bool(res.success[1]) == (defect is None)
+    assert kinds == expect
 
 
 def test_a_trees_poses_are_checked_where_they_lie(monkeypatch):

@@ -324,7 +324,7 @@ def ik(
         launch = plan.launch_options(settings)
         (flat_t, flat_q, flat_w), stats = _flatten(
             chain, target, q0, weights, dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows,
-            check=pending.spec, options=launch,
+            check=pending.spec, options=launch, out=pending.out_shardings(),
         )  # fmt: skip
         pending.found(stats)
         flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
@@ -406,11 +406,12 @@ def _pad(x, rows):
     return jnp.concatenate([x, jnp.repeat(x[-1:], rows - x.shape[0], 0)])
 
 
-def _flatten(chain, target, q0, weights, *, options=(), **static):
+def _flatten(chain, target, q0, weights, *, options=(), out=None, **static):
     """`_flat_rows` as a program of its own, for a padded solve, and the `checks.stats`
     of the same arguments for `static["check"]` (a `checks.Pending.spec`; None: none),
-    one program fewer to launch; compiled with XLA's `options` (`_jitted`)."""
-    return _jitted(_flat_and_stats, options)(chain, target, q0, weights, **static)
+    one program fewer to launch; compiled with XLA's `options` and the shardings `out`
+    of its (rows, stats) (`_jitted`; `checks.Pending.out_shardings`)."""
+    return _jitted(_flat_and_stats, options, out)(chain, target, q0, weights, **static)
 
 
 def _flat_and_stats(chain, target, q0, weights, *, dtype, batch, tail, rows, check):
@@ -479,9 +480,12 @@ _STATIC = {
 
 
 @functools.cache
-def _jitted(f, options):
-    """`f` jitted with its `_STATIC` arguments and XLA's compile `options`."""
-    return jax.jit(f, static_argnames=_STATIC[f], compiler_options=dict(options) or None)
+def _jitted(f, options, out=None):
+    """`f` jitted with its `_STATIC` arguments, XLA's compile `options` and the
+    `out_shardings` `out` (None: JAX's choice)."""
+    shardings = {} if out is None else {"out_shardings": out}
+    return jax.jit(f, static_argnames=_STATIC[f], compiler_options=dict(options) or None,
+                   **shardings)  # fmt: skip
 
 
 def _result_type(*arrays):

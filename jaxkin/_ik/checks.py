@@ -3,15 +3,18 @@ made so that a call on an accelerator does not wait on them.
 
 Host data (NumPy, a JAX array on the CPU) is checked on the host at once. Arrays on an
 accelerator are checked where they lie: their few numbers (`stats`) come from the
-program that pads the batch (`jaxkin._ik.api._flatten`), or from one of their own ahead
-of an unpadded solve, and are read only after the solve has been dispatched, so the
-copy waits for that small program alone while the solve runs. (Each check copied its
+program that pads the batch (`jaxkin._ik.api._flatten`), which writes them to the
+device's pinned host memory, or from one of their own ahead of an unpadded solve, and
+are read only after the solve has been dispatched, so the read waits for that small
+program alone while the solve runs. (Each check copied its
 numbers back before the solve: two waits of ~0.3 ms each in a 1.8 ms `jk.ik` of 2000
 Panda poses on an H100.) A failed check raises the same `JaxkinError` either way; the
 solve dispatched before it is dropped.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -37,17 +40,32 @@ class Pending:
             t, q = (self.target if on_t else None), (self.q0 if on_q else None)
             self.found(_stats(self.chain, t, q, spec=self.spec))
 
+    def out_shardings(self):
+        """The shardings of the padding program's (rows, stats) where it computes
+        `stats`: the rows on the checked arrays' device, the numbers in its pinned host
+        memory, so that the program's own copy brings them (a copy launched from the host
+        cost ~0.1 ms of host time before the solve's launch: a 1.24-1.31 ms median
+        `jk.ik` of 2000 Panda poses against 1.18-1.24 ms so, bench/README.md, run 25);
+        None where nothing is checked or the device has no pinned host memory."""
+        if self.spec is None:
+            return None
+        _, on_t, _ = self.spec
+        (device,) = (self.target if on_t else self.q0).devices()
+        return _shardings(device)
+
     def found(self, stats):
         """Keep `stats` (from the padding's program, or None there), its copy to the host
-        started now, so that `finish` finds it done or nearly (it waited 0.59 to 0.69 ms
-        where the copy started there, 0.12 to 0.20 ms so, in a `jk.ik` of 2000 Panda
-        poses on an H100; bench/README.md, run 7)."""
+        started now unless the program wrote them there (`out_shardings`), so that
+        `finish` finds it done or nearly (it waited 0.59 to 0.69 ms where the copy
+        started there, 0.12 to 0.20 ms so, in a `jk.ik` of 2000 Panda poses on an H100;
+        bench/README.md, run 7)."""
         self.stats = stats
-        if stats is not None:
+        if stats is not None and stats.sharding.memory_kind != "pinned_host":
             stats.copy_to_host_async()
 
     def finish(self):
-        """Read `stats` (the one copy to the host) and raise the first check that fails."""
+        """Read `stats` (on the host, or copied there) and raise the first check that
+        fails."""
         if self.spec is None:
             return
         self.dispatch()
@@ -57,6 +75,16 @@ class Pending:
             self.chain.judge_target_stats(got[:-1], kind, self.target.dtype)
         if on_q and got[-1] > 0:
             v.check_finite(np.asarray(self.q0), "q0")  # the offending values, for the message
+
+
+@functools.cache
+def _shardings(device):
+    """(rows on `device`, stats in its pinned host memory), or None where it has none:
+    `Pending.out_shardings`."""
+    if "pinned_host" not in {m.kind for m in device.addressable_memories()}:
+        return None
+    on = jax.sharding.SingleDeviceSharding(device)
+    return on, jax.sharding.SingleDeviceSharding(device, memory_kind="pinned_host")
 
 
 def start(chain, target, kind, q0) -> Pending:
