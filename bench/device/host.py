@@ -114,6 +114,7 @@ def main() -> None:
     chain, targets, q0, _, _ = problem(max(sizes))
     lanes = [int(x) for x in args.lanes.split(",") if x]
     clocked = None
+    reads()
     for n in sizes:
         t, q = jax.device_put(targets[:n]), jax.device_put(q0[:n])
         steady_rows(chain, t, q, lanes, args.runs)
@@ -138,6 +139,47 @@ def steady_rows(chain, t, q, lanes, runs):
             at_k = jax.jit(lambda t, q: jk.ik(chain, t, q, restarts=32).q)
             row(f"batch {n}, in a jit, lanes {k}", functools.partial(at_k, t, q), runs)
             row(f"batch {n}, top level, lanes {k}", top, runs)
+
+
+def reads(runs=300):
+    """The host's cost of reading a few numbers that are ready: from pinned host memory (a
+    program's output there), from the device after `copy_to_host_async` (done), and
+    `block_until_ready` of an array that is ready (median us of `runs`)."""
+    from jax.sharding import SingleDeviceSharding
+
+    device = jax.devices()[0]
+    x = jax.device_put(np.ones(4, np.float32))
+    on_dev = jax.jit(lambda x: x * 2)
+    pinned = jax.jit(
+        lambda x: x * 2, out_shardings=SingleDeviceSharding(device, memory_kind="pinned_host")
+    )
+    kinds = {
+        "pinned host output": lambda: jax.block_until_ready(pinned(x)),
+        "device output, copied": lambda: _copied(on_dev(x)),
+    }
+    for name, make in kinds.items():
+        make()
+        took, waits = [], []
+        for _ in range(runs):
+            y = make()
+            time.sleep(1e-4)
+            start = time.perf_counter()
+            jax.block_until_ready(y)
+            mid = time.perf_counter()
+            np.asarray(y)
+            took.append(time.perf_counter() - mid)
+            waits.append(mid - start)
+        print(
+            f"read of 4 ready floats, {name}: np.asarray {np.median(took) * 1e6:.1f} us, "
+            f"block_until_ready {np.median(waits) * 1e6:.1f} us (median of {runs})"
+        )
+
+
+def _copied(y):
+    y.copy_to_host_async()
+    jax.block_until_ready(y)
+    time.sleep(1e-4)
+    return y
 
 
 def host_parts(clocked, chain, t, q, args):

@@ -87,7 +87,8 @@ def main() -> None:
         start = time.perf_counter()
         with jax.profiler.trace(tmp):
             for _ in range(args.calls):
-                jax.block_until_ready(f(*inputs))
+                with jax.profiler.TraceAnnotation(CALL):  # where the timeline starts
+                    jax.block_until_ready(f(*inputs))
         wall = (time.perf_counter() - start) / args.calls
         path = glob.glob(os.path.join(tmp, "**", "*.xplane.pb"), recursive=True)[0]
         data = jax.profiler.ProfileData.from_file(path)
@@ -122,11 +123,15 @@ def main() -> None:
                 )
 
 
+#: the host event that spans a traced call, from its start to its answer waited for
+CALL = "profile.py: a call"
+
+
 def timeline(planes, gap_ns=300_000, host_min_ns=3_000):
-    """The last call's events, host and device, by start (one clock): the device's
-    kernels grouped into calls by idle gaps of `gap_ns`; the host's events of at least
-    `host_min_ns` from the end of the call before, so that the launches that lead to the
-    first kernel show."""
+    """The last call's events, host and device, by start (one clock), from the start of
+    its `CALL` span: the host's events of at least `host_min_ns`. Without that span (an
+    older trace), the device's kernels are grouped into calls by idle gaps of `gap_ns`,
+    and the last one's events shown from the end of the call before."""
     device, host = [], []
     for plane in planes:
         into = device if plane.name.startswith("/device:") else host
@@ -134,6 +139,16 @@ def timeline(planes, gap_ns=300_000, host_min_ns=3_000):
             for ev in line.events:
                 into.append((ev.start_ns, ev.duration_ns, f"{line.name}: {ev.name}"))
     device.sort()
+    spans = sorted(e for e in host if e[2].endswith(": " + CALL))
+    if spans:
+        since, until = spans[-1][0], spans[-1][0] + spans[-1][1]
+        shown = [("device", *e) for e in device if since <= e[0] <= until]
+        shown += [("host", *e) for e in host if since <= e[0] <= until and e[1] >= host_min_ns]
+        shown.sort(key=lambda e: e[1])
+        print(f"\nthe last call's timeline ({len(spans)} calls traced), us from its start:")
+        for where, start, dur, name in shown[:200]:
+            print(f"  {(start - since) / 1e3:9.1f} +{dur / 1e3:8.1f}  {where:6s} {name[:120]}")
+        return
     if not device:
         return
     calls, ends = [[device[0]]], [device[0][0] + device[0][1]]

@@ -206,6 +206,9 @@ for SECTION in "$@"; do
     replay-short)  # the replay at both ends, few runs (the kernel's step in two parts)
         run replay python3 bench_replay.py --sizes 1024,65536 --runs 3
         ;;
+    wake)  # how long the host takes to learn that the GPU is done: block against spin
+        run wake python3 device/wake.py --n 2000 --runs 300
+        ;;
     *)
         echo "unknown section $SECTION"
         ;;
