@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import time
 import warnings
 
 import jax
@@ -99,6 +100,31 @@ def scalar(value, dtype):
 def _scalar(value, dtype, device):
     with jax.ensure_compile_time_eval():  # a copy, no operation to compile
         return jax.device_put(np.asarray(value, dtype))
+
+
+#: how long `settle` polls for an answer (s)
+SETTLE_S = 1e-3
+
+
+def settle(tree, seconds: float | None = None) -> bool:
+    """Poll the arrays of `tree` (the outputs of one program) until they are ready, for
+    at most `seconds` (default `SETTLE_S`); whether they are.
+
+    A top-level `jk.ik` on the fused kernel returns this way: a short solve comes back
+    ready, so that a caller who reads it (or waits for it) at once is not paced by the
+    wake of a thread blocked on the GPU, which took ~0.2 ms on the cloud hosts measured
+    (batch 2000 of the Panda on an H200, median of 300 calls: 1.23-1.25 ms waited for by
+    `block_until_ready`, 0.97-1.11 ms polled; bench/README.md, run 27). A longer solve
+    returns after `seconds`, still running, as JAX's dispatch does."""
+    leaves = [x for x in jax.tree_util.tree_leaves(tree) if hasattr(x, "is_ready")]
+    if not leaves:
+        return True
+    last = leaves[-1]  # one program's outputs are ready together
+    until = time.perf_counter() + (SETTLE_S if seconds is None else seconds)
+    while not last.is_ready():
+        if time.perf_counter() > until:
+            return False
+    return all(x.is_ready() for x in leaves)
 
 
 def kernel_or_xla(call, stacklevel: int = 2):

@@ -347,6 +347,39 @@ def test_ik_through_the_kernel(arm5, through_kernel):
     np.testing.assert_array_equal(status == jk.IKStatus.CONVERGED, ok)
 
 
+def test_a_top_level_call_through_the_kernel_returns_settled(arm5, through_kernel, monkeypatch):
+    """A top-level `jk.ik` through the kernel polls for its answer before returning
+    (`_device.settle`: a short solve comes back ready; this one, interpreted on a CPU,
+    may outlast the poll); the answer is the one of the call before (the same compiled
+    programs)."""
+    target, res = through_kernel
+    settled = []
+    settle = _device.settle
+    monkeypatch.setattr(_device, "settle", lambda tree: settled.append(tree) or settle(tree))
+    with settings(kernel="fused", plan="accelerator", programs=2, turns=2):
+        again = jk.ik(arm5, target, **THROUGH)
+    assert len(settled) == 1 and settled[0] is again
+    np.testing.assert_array_equal(np.asarray(again.q), np.asarray(res.q))
+
+
+def test_settle_polls_until_ready_or_out_of_time():
+    """`_device.settle` polls until the arrays are ready (True), or gives up once its
+    time is spent (False), having asked at least once."""
+
+    class Later:  # an array that is ready after `polls` polls
+        def __init__(self, polls):
+            self.polls, self.asked = polls, 0
+
+        def is_ready(self):
+            self.asked += 1
+            return self.asked > self.polls
+
+    soon, never = Later(3), Later(10**9)
+    assert _device.settle([soon], 60.0) and soon.asked >= 4
+    assert not _device.settle([never], 0.0) and never.asked == 1
+    assert _device.settle(()) and _device.settle([1.0])  # nothing to wait for
+
+
 def within(chain, q):
     lo, hi = np.asarray(chain.limits).T
     return np.all((q >= lo) & (q <= hi), -1)

@@ -107,7 +107,15 @@ def main() -> None:
     parser.add_argument("--lanes", default="", help="jitted rows again with these lanes")
     parser.add_argument("--profile-calls", type=int, default=100)
     parser.add_argument("--top", type=int, default=30)
+    parser.add_argument(
+        "--settle-us", type=float, default=None,
+        help="jaxkin._device.SETTLE_S (us): how long a top-level call polls for its answer",
+    )  # fmt: skip
     args = parser.parse_args()
+    if args.settle_us is not None:
+        from jaxkin import _device
+
+        _device.SETTLE_S = args.settle_us * 1e-6
     for key, value in environment().items():
         print(f"{key}: {value}")
     sizes = [int(float(s)) for s in args.n.split(",") if s]

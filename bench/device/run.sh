@@ -206,6 +206,14 @@ for SECTION in "$@"; do
     replay-short)  # the replay at both ends, few runs (the kernel's step in two parts)
         run replay python3 bench_replay.py --sizes 1024,65536 --runs 3
         ;;
+    settle)  # a top-level call that polls for its answer (the defaults) against none
+        for round in 1 2; do
+            for us in 1000 0; do
+                run host-settle-$us python3 device/host.py --n 2000 --runs 300 --top 6 \
+                    --profile-calls 30 --settle-us $us
+            done
+        done
+        ;;
     wake)  # how long the host takes to learn that the GPU is done: block against spin
         run wake python3 device/wake.py --n 2000 --runs 300
         ;;

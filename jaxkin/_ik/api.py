@@ -224,7 +224,10 @@ def ik(
     (the XLA solver; bench/README.md, "On a GPU"). Targets and `q0` that lie on the GPU are
     checked there (rigid poses, a finite q0), and their verdict is read once the solve is
     launched, so the call does not wait on them: a `JaxkinError` then comes from the same
-    call, as on a CPU.
+    call, as on a CPU. A top-level call then polls for its answer for up to 1 ms before it
+    returns, so that a short solve comes back ready (a thread woken by the GPU took ~0.2
+    ms more on the cloud hosts measured); a longer one returns still running, as JAX's
+    dispatch does, and inside your own jit nothing waits.
 
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
     `pos_error` (m), `rot_error` (rad) ((..., k) for a tree's k end effectors),
@@ -337,6 +340,8 @@ def ik(
     else:
         result = solve(use_fused)
     pending.finish()  # an accelerator's checks, read while the solve runs
+    if use_fused and top:
+        _device.settle(result)  # a short solve returns ready (a caller reads it at once)
     return result
 
 
