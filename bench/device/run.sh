@@ -214,6 +214,17 @@ for SECTION in "$@"; do
             done
         done
         ;;
+    one21)  # (branch exp21) three programs against one a size (the padded solve exported
+        # once), both polling for the answer; first calls of one, the cache in a new process
+        for round in 1 2; do
+            for v in three one; do
+                run host-$v env JAXKIN_IK_PROGRAMS=$v python3 device/host.py --n 2000 \
+                    --runs 300 --top 6 --profile-calls 20
+            done
+        done
+        run compile-one python3 device/compile.py --sizes 2000,2001,5000 --cache-dir /tmp/jc1
+        run compile-one-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jc1
+        ;;
     wake)  # how long the host takes to learn that the GPU is done: block against spin
         run wake python3 device/wake.py --n 2000 --runs 300
         ;;

@@ -322,6 +322,15 @@ def ik(
             pending.dispatch()  # the checks' program, ahead of the solve
             return run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
                        batch=batch, tail=tail)  # fmt: skip
+        layout = (chain.dof, chain.ee_shape) if _packs(opts) else None
+        if _packs(opts) and _ONE():  # experiment: one program a batch size
+            res, stats = _jitted(_whole, options, pending.out_shardings())(
+                opts, chain, target, q0, weights, *args, scalar(size, np.int32),
+                dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows, check=pending.spec,
+                layout=layout,
+            )  # fmt: skip
+            pending.found(stats)
+            return res
         # a bucket's program: the batch flattened and padded to `rows` (and the checks'
         # numbers), solved, then sliced
         launch = plan.launch_options(settings)
@@ -332,7 +341,6 @@ def ik(
         pending.found(stats)
         flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
                    chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
-        layout = (chain.dof, chain.ee_shape) if _packs(opts) else None
         return _unpad(flat, size=size, batch=batch, layout=layout, options=launch)
 
     if use_fused and top and chosen.kernel is None:  # the kernel by default
@@ -382,6 +390,39 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
         iterations=its.reshape(batch),
         status=code.reshape(batch),
     )
+
+
+def _ONE():
+    import os
+
+    return os.environ.get("JAXKIN_IK_PROGRAMS", "one") == "one"
+
+
+def _whole(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active,
+           count, *, dtype, batch, tail, rows, check, layout):  # fmt: skip
+    """One program of a batch size: `_flat_and_stats`, the padded solve of `rows` rows
+    (`_padded_solve`: exported once for every size, so its kernel is lowered once), and
+    `_first_rows`; (IKResult, the checks' numbers)."""
+    flat, stats = _flat_and_stats(
+        chain, target, q0, weights, dtype=dtype, batch=batch, tail=tail, rows=rows, check=check
+    )
+    solve_args = (chain, *flat, key, tol_pos, tol_rot, max_iters, step, active, count)
+    leaves, tree = jax.tree_util.tree_flatten(solve_args)
+    avals = tuple((x.shape, x.dtype) for x in leaves)
+    packed = _padded_solve(opts, rows, tail, tree, avals).call(*solve_args)
+    return _first_rows(packed, size=math.prod(batch), batch=batch, layout=layout), stats
+
+
+@functools.cache
+def _padded_solve(opts, rows, tail, tree, avals):
+    """`_run` of a padded batch of `rows` rows (the arguments' pytree `tree` and their
+    (shape, dtype) `avals`), as a `jax.export.Exported`: lowered once, then called inside
+    the program of every batch size that pads to `rows` (a Pallas kernel is otherwise
+    lowered again inside every program that calls it, ~0.7 s on a GPU's host)."""
+    run = functools.partial(_run, opts, chunk_size=None, batch=(rows,), tail=tail)
+    args = jax.tree_util.tree_unflatten(tree, [jax.ShapeDtypeStruct(*a) for a in avals])
+    triton = jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")
+    return jax.export.export(jax.jit(run), disabled_checks=[triton])(*args)
 
 
 def _flat_rows(chain, target, q0, weights, *, dtype, batch, tail, rows):
@@ -481,6 +522,7 @@ _STATIC = {
     _run: ("opts", "chunk_size", "batch", "tail"),
     _flat_and_stats: ("dtype", "batch", "tail", "rows", "check"),
     _first_rows: ("size", "batch", "layout"),
+    _whole: ("opts", "dtype", "batch", "tail", "rows", "check", "layout"),
 }
 
 

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _device
 from .. import _validate as v
 
 
@@ -70,6 +71,7 @@ class Pending:
             return
         self.dispatch()
         kind, on_t, on_q = self.spec
+        _device.settle(self.stats)  # polled: a thread woken by the GPU comes late
         got = np.asarray(self.stats, np.float64)
         if on_t and got.size > 1:  # the target's stats
             self.chain.judge_target_stats(got[:-1], kind, self.target.dtype)
