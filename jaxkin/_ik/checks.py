@@ -6,10 +6,10 @@ accelerator are checked where they lie: their few numbers (`stats`) come from th
 program that pads the batch (`jaxkin._ik.api._flatten`), which writes them to the
 device's pinned host memory, or from one of their own ahead of an unpadded solve, and
 are read only after the solve has been dispatched, so the read waits for that small
-program alone while the solve runs. (Each check copied its
-numbers back before the solve: two waits of ~0.3 ms each in a 1.8 ms `jk.ik` of 2000
-Panda poses on an H100.) A failed check raises the same `JaxkinError` either way; the
-solve dispatched before it is dropped.
+program alone while the solve runs. (Each check copied its numbers back before the
+solve: two waits of ~0.3 ms each in a 1.8 ms `jk.ik` of 2000 Panda poses on an H100.) A
+failed check raises the same `JaxkinError` either way; the solve dispatched before it is
+dropped.
 """
 
 from __future__ import annotations
