@@ -362,6 +362,42 @@ def test_a_top_level_call_through_the_kernel_returns_settled(arm5, through_kerne
     np.testing.assert_array_equal(np.asarray(again.q), np.asarray(res.q))
 
 
+def test_one_program_a_size_gives_the_three_programs_answers(arm5, through_kernel, monkeypatch):
+    """On a GPU a padded solve is one program a batch size (`api._whole`: padding,
+    solve, slicing), whose padded solve is exported once (`api._padded_solve`) and called
+    inside the program of every size that pads to it: forced here on the CPU, the
+    answers are the three programs' bit for bit, and a second size lowers without a
+    second export."""
+    from jaxkin._ik import api
+
+    target, res = through_kernel
+    monkeypatch.setattr(api, "ONE_PROGRAM", True)
+    monkeypatch.delenv("JAXKIN_IK_PROGRAMS", raising=False)
+    calls, jitted = [], api._jitted
+
+    def spy(f, options, out=None):  # the arguments of the program of a size, kept
+        program = jitted(f, options, out)
+        if f is not api._whole:
+            return program
+        return lambda *a, **k: calls.append((a, k)) or program(*a, **k)
+
+    monkeypatch.setattr(api, "_jitted", spy)
+    before = api._padded_solve.cache_info()
+    with settings(kernel="fused", plan="accelerator", programs=2, turns=2):
+        one = jk.ik(arm5, target, **THROUGH)
+    exported = api._padded_solve.cache_info()
+    assert len(calls) == 1 and exported.misses == before.misses + 1
+    for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(res), strict=True):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the program of another size that pads to the same rows, traced (not compiled here)
+    args, static = calls[0]
+    args = (*args[:2], args[2][:129], *args[3:])
+    shapes = jax.eval_shape(partial(api._whole, args[0], **dict(static, batch=(129,))), *args[1:])
+    assert shapes[0].q.shape == (129, arm5.dof)
+    assert api._padded_solve.cache_info().misses == exported.misses
+
+
 def test_settle_polls_until_ready_or_out_of_time():
     """`_device.settle` polls until the arrays are ready (True), or gives up once its
     time is spent (False), having asked at least once."""

@@ -221,13 +221,14 @@ def ik(
     (`jax.config.update("jax_compilation_cache_dir", path)`, which keeps whole compiled
     programs for later runs) where that is set, else for the process. The environment
     variable ``JAXKIN_IK_KERNEL=xla`` turns the kernel off
-    (the XLA solver; bench/README.md, "On a GPU"). Targets and `q0` that lie on the GPU are
-    checked there (rigid poses, a finite q0), and their verdict is read once the solve is
-    launched, so the call does not wait on them: a `JaxkinError` then comes from the same
-    call, as on a CPU. A top-level call then polls for its answer for up to 1 ms before it
-    returns, so that a short solve comes back ready (a thread woken by the GPU took ~0.2
-    ms more on the cloud hosts measured); a longer one returns still running, as JAX's
-    dispatch does, and inside your own jit nothing waits.
+    (the XLA solver; bench/README.md, "On a GPU"). A top-level call is one program of
+    its batch size (the padding, the solve, the slicing), whose solve of the padded batch
+    is lowered once for every size (`jax.export`): a new size costs XLA's compile of that
+    program, not the kernel's. Targets and `q0` that lie on the GPU are checked in it
+    (rigid poses, a finite q0), and the call returns once their verdict is in, with the
+    answer ready: a `JaxkinError` comes from the same call, as on a CPU. It polls for
+    them (a thread woken by the GPU took ~0.2 ms more on the cloud hosts measured);
+    inside your own jit nothing waits.
 
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
     `pos_error` (m), `rot_error` (rad) ((..., k) for a tree's k end effectors),
@@ -392,10 +393,19 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
     )
 
 
+#: whether a padded solve on the fused kernel is one program a batch size (`_whole`);
+#: None: on a GPU (where its launches pace a short solve), not elsewhere (a CPU's
+#: interpreted kernel compiles slowly: the tests ask for it where they check it)
+ONE_PROGRAM: bool | None = None
+
+
 def _ONE():
     import os
 
-    return os.environ.get("JAXKIN_IK_PROGRAMS", "one") == "one"
+    chosen = os.environ.get("JAXKIN_IK_PROGRAMS")  # experiment: "one" or "three"
+    if chosen is not None:
+        return chosen == "one"
+    return ONE_PROGRAM if ONE_PROGRAM is not None else jax.default_backend() == "gpu"
 
 
 def _whole(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active,

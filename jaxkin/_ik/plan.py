@@ -44,7 +44,9 @@ def padded(settings, size: int, n_seeds: int) -> int | None:
     The answers do not change (a target's seeds come from its index, and its answer does
     not depend on the slots); the padding costs memory and the setup of its rows, not
     iterations. Within a bucket a new batch size costs two small programs (the padding
-    and the slicing, ~0.1 s) instead of the solver's compile (~2 s on a 2-core Xeon).
+    and the slicing, ~0.1 s) instead of the solver's compile (~2 s on a 2-core Xeon); on
+    a GPU, one program that calls the padded solve lowered once (`jaxkin._ik.api._whole`;
+    XLA's compile of it, not the kernel's).
     """
     if size < 1:
         return None
