@@ -504,6 +504,7 @@ def test_a_kernel_that_cannot_be_built_falls_back_to_xla(arm5, monkeypatch):
         return run
 
     monkeypatch.setattr(api, "_program", program)
+    monkeypatch.setattr(api, "ONE_PROGRAM", False)  # the solve's program is `_program`'s
     monkeypatch.setattr(_ik_fused, "available", lambda *a: True)  # as on a GPU
     monkeypatch.setattr(_device, "_failed", None)
     target = _near_zero_targets(arm5)[0]  # solved from the default q0
