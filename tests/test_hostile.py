@@ -437,7 +437,7 @@ def test_rigid_stats_of_a_small_batch_match_the_rows():
     for sel in ([0], [0, 1], [0, 2], [0, 3], [0, 4], [0, 1, 2, 3, 4, 5]):
         rows = np.ascontiguousarray(poses[sel].reshape(-1, 16).T)
         finite = np.isfinite(rows.sum(0))
-        want = spatial._rigid_stats(rows, None if finite.all() else finite, np)
+        want = spatial._rigid_stats(rows, None if finite.all() else finite)
         got = spatial._small_stats(poses[sel])
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
         traced = jax.jit(spatial.rigid_stats)(jnp.asarray(poses[sel], jnp.float32))

@@ -250,7 +250,7 @@ def check_rigid(target, name):
         rows = np.ascontiguousarray(t.T)  # (16, B): each entry contiguous
         # a pose with a NaN or an infinity has a sum that is not finite (float64: no overflow)
         finite = np.isfinite(rows.sum(0, dtype=np.float64))
-        stats = _rigid_stats(rows, None if finite.all() else finite, np)
+        stats = _rigid_stats(rows, None if finite.all() else finite)
     judge_rigid(stats, target.dtype, name)
 
 
@@ -267,18 +267,22 @@ def judge_rigid(stats, dtype, name):
         )
 
 
-def _rigid_stats(rows, finite, xp):
-    """(max |R^T R - I|, max |last row - (0, 0, 0, 1)|, min det R) of poses given as rows
-    (16, B) of their entries, row-major; `finite` (B,) bool or None (all): the others are
-    left out (taken as the identity). `xp`: numpy or jax.numpy.
+def _rigid_stats(rows, finite):
+    """(max |R^T R - I|, max |last row - (0, 0, 0, 1)|, min det R) of host poses given as
+    rows (16, B) of their entries, row-major; `finite` (B,) bool or None (all): the others
+    are left out (taken as the identity).
 
     Each pose's three numbers come first, elementwise (`_rigid_rows`), then one reduction
     over the poses (min det as -max -det). On the host, 1e6 float32 poses in 26-37 ms
     (2-core AMD EPYC), as with a reduction per number."""
     if finite is not None:  # NumPy warns on inf - inf: the poses replaced, not the numbers
-        eye = xp.asarray(np.eye(4).reshape(16, 1), rows.dtype)
-        rows = xp.where(finite[None], rows, eye)
-    top = xp.max(xp.stack(_rigid_rows(rows, xp)), 1)
+        rows = np.where(finite[None], rows, np.eye(4, dtype=rows.dtype).reshape(16, 1))
+    return _maxima(np.stack(_rigid_rows(rows, np)), np)
+
+
+def _maxima(numbers, xp):
+    """(3,) the maxima of `_rigid_rows`' [ortho, last, -det] (3, B), with min det R."""
+    top = xp.max(numbers, 1)
     return top * xp.asarray([1.0, 1.0, -1.0], top.dtype)
 
 
@@ -331,9 +335,9 @@ def rigid_rows(target):
 
 
 def rigid_stats(target):
-    """`_rigid_stats` of (..., 4, 4) float targets, traced (NaN or inf poses left out)."""
-    rows = target.reshape(-1, 16).T
-    return _rigid_stats(rows, v.finite_columns(rows), jnp)
+    """`_rigid_stats` of (..., 4, 4) float targets, traced (NaN or inf poses left out):
+    the maxima of `rigid_rows`."""
+    return _maxima(jnp.stack(rigid_rows(target)), jnp)
 
 
 #: `rigid_stats` where the targets lie
