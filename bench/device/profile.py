@@ -142,29 +142,26 @@ def timeline(planes, gap_ns=300_000, host_min_ns=3_000):
     spans = sorted(e for e in host if e[2].endswith(": " + CALL))
     if spans:
         since, until = spans[-1][0], spans[-1][0] + spans[-1][1]
-        shown = [("device", *e) for e in device if since <= e[0] <= until]
-        shown += [("host", *e) for e in host if since <= e[0] <= until and e[1] >= host_min_ns]
-        shown.sort(key=lambda e: e[1])
-        print(f"\nthe last call's timeline ({len(spans)} calls traced), us from its start:")
-        for where, start, dur, name in shown[:200]:
-            print(f"  {(start - since) / 1e3:9.1f} +{dur / 1e3:8.1f}  {where:6s} {name[:120]}")
+        last = [e for e in device if since <= e[0] <= until]
+        head = f"{len(spans)} calls traced), us from its start"
+    elif device:
+        calls, ends = [[device[0]]], [device[0][0] + device[0][1]]
+        for ev in device[1:]:
+            if ev[0] - ends[-1] > gap_ns:  # the GPU idle long enough: the next call
+                calls.append([])
+                ends.append(0)
+            calls[-1].append(ev)
+            ends[-1] = max(ends[-1], ev[0] + ev[1])
+        last, until = calls[-1], ends[-1]
+        since = ends[-2] if len(calls) > 1 else last[0][0] - 3_000_000
+        head = f"{len(calls)} calls traced), us from the call before's end"
+    else:
         return
-    if not device:
-        return
-    calls, ends = [[device[0]]], [device[0][0] + device[0][1]]
-    for ev in device[1:]:
-        if ev[0] - ends[-1] > gap_ns:  # the GPU idle long enough: the next call
-            calls.append([])
-            ends.append(0)
-        calls[-1].append(ev)
-        ends[-1] = max(ends[-1], ev[0] + ev[1])
-    last, until = calls[-1], ends[-1]
-    since = ends[-2] if len(calls) > 1 else last[0][0] - 3_000_000
     shown = [("device", *e) for e in last]
     shown += [("host", *e) for e in host if since <= e[0] <= until and e[1] >= host_min_ns]
     shown.sort(key=lambda e: e[1])
-    print(f"\nthe last call's timeline ({len(calls)} calls traced), us from the call before's end:")
-    for where, start, dur, name in shown[:150]:
+    print(f"\nthe last call's timeline ({head}:")
+    for where, start, dur, name in shown[:200]:
         print(f"  {(start - since) / 1e3:9.1f} +{dur / 1e3:8.1f}  {where:6s} {name[:120]}")
 
 

@@ -7,7 +7,8 @@ later, and `block_until_ready` returns ~0.3 ms after that (`profile.py --timelin
 Each row times a call and its wait, best and median of `--runs`, waiting three ways:
 
 - `block`: `jax.block_until_ready` (the readiness event's callback wakes the host);
-- `spin`: polling `jax.Array.is_ready()` on every leaf, then `block_until_ready`;
+- `spin`: polling `jax.Array.is_ready()` (`jaxkin._device.settle`), then
+  `block_until_ready`;
 - `spin-then-block`: polling for `--spin-us`, then `block_until_ready`.
 
 Rows: a small program (x + 1 on a (2000, 12) array), the same program with a 0.3 ms
@@ -32,25 +33,19 @@ from _common import environment, sm_clock, warm_up  # noqa: E402
 from compile import problem  # noqa: E402
 
 import jaxkin as jk  # noqa: E402
+from jaxkin import _device  # noqa: E402
 
 
 def wait_block(out):
     jax.block_until_ready(out)
 
 
-def wait_spin(out):
-    leaves = jax.tree_util.tree_leaves(out)
-    while not all(x.is_ready() for x in leaves):
-        pass
-    jax.block_until_ready(out)
-
-
 def make_spin_then_block(spin_s):
+    """Poll for `spin_s` (`jaxkin._device.settle`, as a top-level `jk.ik` does), then
+    `block_until_ready`."""
+
     def wait(out):
-        leaves = jax.tree_util.tree_leaves(out)
-        until = time.perf_counter() + spin_s
-        while time.perf_counter() < until and not all(x.is_ready() for x in leaves):
-            pass
+        _device.settle(out, spin_s)
         jax.block_until_ready(out)
 
     return wait
@@ -94,7 +89,7 @@ def main() -> None:
     }
     waits = {
         "block": wait_block,
-        "spin": wait_spin,
+        "spin": make_spin_then_block(float("inf")),
         f"spin {args.spin_us:.0f} us then block": make_spin_then_block(args.spin_us * 1e-6),
     }
     for name, call in calls.items():
