@@ -225,6 +225,12 @@ for SECTION in "$@"; do
         run compile-one python3 device/compile.py --sizes 2000,2001,5000 --cache-dir /tmp/jc1
         run compile-one-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jc1
         ;;
+    one21-big)  # (branch exp21) the same at 1e6: one program waits for its solve's end
+        for v in three one; do
+            run host-$v-1e6 env JAXKIN_IK_PROGRAMS=$v python3 device/host.py --n 1000000 \
+                --runs 20 --top 4 --profile-calls 0
+        done
+        ;;
     wake)  # how long the host takes to learn that the GPU is done: block against spin
         run wake python3 device/wake.py --n 2000 --runs 300
         ;;
