@@ -372,7 +372,6 @@ def test_one_program_a_size_gives_the_three_programs_answers(arm5, through_kerne
 
     target, res = through_kernel
     monkeypatch.setattr(api, "ONE_PROGRAM", True)
-    monkeypatch.delenv("JAXKIN_IK_PROGRAMS", raising=False)
     calls, jitted = [], api._jitted
 
     def spy(f, options, out=None):  # the arguments of the program of a size, kept

@@ -111,7 +111,16 @@ def main() -> None:
         "--settle-us", type=float, default=None,
         help="jaxkin._device.SETTLE_S (us): how long a top-level call polls for its answer",
     )  # fmt: skip
+    parser.add_argument(
+        "--programs", choices=["one", "three"], default=None,
+        help="jaxkin._ik.api.ONE_PROGRAM: a padded solve as one program a batch size, or "
+        "as three (padding, solve, slicing); default: the library's (one on a GPU)",
+    )  # fmt: skip
     args = parser.parse_args()
+    if args.programs is not None:
+        from jaxkin._ik import api
+
+        api.ONE_PROGRAM = args.programs == "one"
     if args.settle_us is not None:
         from jaxkin import _device
 

@@ -218,7 +218,7 @@ for SECTION in "$@"; do
         # once), both polling for the answer; first calls of one, the cache in a new process
         for round in 1 2; do
             for v in three one; do
-                run host-$v env JAXKIN_IK_PROGRAMS=$v python3 device/host.py --n 2000 \
+                run host-$v python3 device/host.py --programs $v --n 2000 \
                     --runs 300 --top 6 --profile-calls 20
             done
         done
@@ -227,7 +227,7 @@ for SECTION in "$@"; do
         ;;
     one21-big)  # (branch exp21) the same at 1e6: one program waits for its solve's end
         for v in three one; do
-            run host-$v-1e6 env JAXKIN_IK_PROGRAMS=$v python3 device/host.py --n 1000000 \
+            run host-$v-1e6 python3 device/host.py --programs $v --n 1000000 \
                 --runs 20 --top 4 --profile-calls 0
         done
         ;;

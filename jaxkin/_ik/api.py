@@ -324,7 +324,7 @@ def ik(
             return run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
                        batch=batch, tail=tail)  # fmt: skip
         layout = (chain.dof, chain.ee_shape) if _packs(opts) else None
-        if _packs(opts) and _ONE():  # experiment: one program a batch size
+        if _packs(opts) and _one_program():  # on a GPU: one program a batch size
             res, stats = _jitted(_whole, options, pending.out_shardings())(
                 opts, chain, target, q0, weights, *args, scalar(size, np.int32),
                 dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows, check=pending.spec,
@@ -399,12 +399,7 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
 ONE_PROGRAM: bool | None = None
 
 
-def _ONE():
-    import os
-
-    chosen = os.environ.get("JAXKIN_IK_PROGRAMS")  # experiment: "one" or "three"
-    if chosen is not None:
-        return chosen == "one"
+def _one_program() -> bool:
     return ONE_PROGRAM if ONE_PROGRAM is not None else jax.default_backend() == "gpu"
 
 
