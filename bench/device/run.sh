@@ -222,7 +222,8 @@ for SECTION in "$@"; do
                     --runs 300 --top 6 --profile-calls 20
             done
         done
-        run compile-one python3 device/compile.py --sizes 2000,2001,5000 --cache-dir /tmp/jc1
+        run compile-one python3 device/compile.py --sizes 2000,2001,5000 --steady 2000,1e6 \
+            --runs 3 --cache-dir /tmp/jc1
         run compile-one-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jc1
         ;;
     one21-big)  # (branch exp21) the same at 1e6: one program waits for its solve's end
