@@ -485,48 +485,56 @@ def test_used_only_where_it_applies(arm5, monkeypatch):
         jk.ik(arm5, np.zeros(3))
 
 
-def test_a_kernel_that_cannot_be_built_falls_back_to_xla(arm5, monkeypatch):
-    """Where the kernel that the defaults chose fails to build (here: its program raises,
-    as a jaxlib whose Triton refuses the IR would), `jk.ik` answers with XLA's program and
-    warns, and the kernels stay off for the process; a kernel asked for by name raises."""
+@pytest.mark.parametrize("one_program", [False, True], ids=["three programs", "one program"])
+def test_a_kernel_that_cannot_be_built_falls_back_to_xla(arm5, monkeypatch, one_program):
+    """Where the kernel that the defaults chose fails to build (here: the solve's program
+    raises, as a jaxlib whose Triton refuses the IR would), `jk.ik` answers with XLA's
+    program and warns, and the kernels stay off for the process; a kernel asked for by
+    name raises. The same whether the padded solve is three programs or one (a GPU's)."""
     from jaxkin._ik import api
 
-    real, calls = api._program, []
+    jitted, calls = api._jitted, []
 
-    def program(options):
+    def spy(f, options, out=None):  # the solve's programs (`_run`, `_whole`) can fail
+        program = jitted(f, options, out)
+        if f not in (api._run, api._whole):
+            return program
+
         def run(opts, *args, **kwargs):
-            calls.append(opts.settings.kernel)
+            calls.append((f.__name__, opts.settings.kernel))
             if opts.settings.kernel == "fused" or broken_xla:
                 raise RuntimeError(f"Triton: cannot build the {opts.settings.kernel} program")
-            return real(options)(opts, *args, **kwargs)
+            return program(opts, *args, **kwargs)
 
         return run
 
-    monkeypatch.setattr(api, "_program", program)
-    monkeypatch.setattr(api, "ONE_PROGRAM", False)  # the solve's program is `_program`'s
+    monkeypatch.setattr(api, "_jitted", spy)
+    monkeypatch.setattr(api, "ONE_PROGRAM", one_program)
+    tried = [("_whole" if one_program else "_run", "fused"), ("_run", "xla")]
     monkeypatch.setattr(_ik_fused, "available", lambda *a: True)  # as on a GPU
     monkeypatch.setattr(_device, "_failed", None)
     target = _near_zero_targets(arm5)[0]  # solved from the default q0
-    broken_xla = False
-    with pytest.raises(RuntimeError, match="cannot build the fused program"):
-        with settings(kernel="fused"):
+    with settings(plan="accelerator"):  # a GPU's plan: the batch padded to the launches
+        broken_xla = False
+        with pytest.raises(RuntimeError, match="cannot build the fused program"):
+            with settings(kernel="fused"):
+                jk.ik(arm5, target)
+        assert _device._failed is None
+        with pytest.warns(RuntimeWarning, match=r"could not be built \(RuntimeError: Triton: "):
+            res = jk.ik(arm5, target)
+        assert calls[-2:] == tried and bool(res.success)
+        with settings(kernel="xla"):
+            np.testing.assert_array_equal(res.q, jk.ik(arm5, target).q)  # XLA's own answer
+        assert "Triton: cannot build" in _device._failed
+        monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+        monkeypatch.setattr(_device, "capability", lambda: 9.0)
+        assert not _device.fused_kernels()  # off for the process, fk's kernel too
+        broken_xla = True  # both fail: the kernel's error, no warning
+        monkeypatch.setattr(_device, "_failed", None)
+        calls.clear()
+        with pytest.raises(RuntimeError, match="cannot build the fused program"):
             jk.ik(arm5, target)
-    assert _device._failed is None
-    with pytest.warns(RuntimeWarning, match=r"could not be built \(RuntimeError: Triton: "):
-        res = jk.ik(arm5, target)
-    assert calls[-2:] == ["fused", "xla"] and bool(res.success)
-    with settings(kernel="xla"):
-        np.testing.assert_array_equal(res.q, jk.ik(arm5, target).q)  # XLA's own answer
-    assert "Triton: cannot build" in _device._failed
-    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    monkeypatch.setattr(_device, "capability", lambda: 9.0)
-    assert not _device.fused_kernels()  # off for the process, fk's kernel too
-    broken_xla = True  # both fail: the kernel's error, no warning
-    monkeypatch.setattr(_device, "_failed", None)
-    calls.clear()
-    with pytest.raises(RuntimeError, match="cannot build the fused program"):
-        jk.ik(arm5, target)
-    assert calls == ["fused", "xla"] and _device._failed is None
+        assert calls == tried and _device._failed is None
 
 
 def test_batch_sizes_of_a_launch_share_one_program(arm5, through_kernel, monkeypatch):
