@@ -57,7 +57,8 @@ def _clocked(name, f):
 
 def clock_parts():
     """Clock the parts of a top-level jk.ik: the checks, and the three programs of a
-    padded solve (the padding, the solve, the slicing), each to its return."""
+    padded solve (the padding, the solve, the slicing; `--programs three`), each to its
+    return."""
     spatial.check_rigid = _clocked("check_rigid (target)", spatial.check_rigid)
     _validate.check_finite = _clocked("check_finite (q0)", _validate.check_finite)
     api._flatten = _clocked("_flatten (padding)", api._flatten)

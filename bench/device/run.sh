@@ -214,8 +214,8 @@ for SECTION in "$@"; do
             done
         done
         ;;
-    one21)  # (branch exp21) three programs against one a size (the padded solve exported
-        # once), both polling for the answer; first calls of one, the cache in a new process
+    one21)  # (run 30) three programs against one a size (the padded solve exported once),
+        # both polling for the answer; first calls of one, the cache in a new process
         for round in 1 2; do
             for v in three one; do
                 run host-$v python3 device/host.py --programs $v --n 2000 \
@@ -226,7 +226,7 @@ for SECTION in "$@"; do
             --runs 3 --cache-dir /tmp/jc1
         run compile-one-cached python3 device/compile.py --sizes 2000 --cache-dir /tmp/jc1
         ;;
-    one21-big)  # (branch exp21) the same at 1e6: one program waits for its solve's end
+    one21-big)  # the same at 1e6: one program waits for its solve's end
         for v in three one; do
             run host-$v-1e6 python3 device/host.py --programs $v --n 1000000 \
                 --runs 20 --top 4 --profile-calls 0

@@ -224,11 +224,11 @@ def ik(
     (the XLA solver; bench/README.md, "On a GPU"). A top-level call is one program of
     its batch size (the padding, the solve, the slicing), whose solve of the padded batch
     is lowered once for every size (`jax.export`): a new size costs XLA's compile of that
-    program, not the kernel's. Targets and `q0` that lie on the GPU are checked in it
-    (rigid poses, a finite q0), and the call returns once their verdict is in, with the
-    answer ready: a `JaxkinError` comes from the same call, as on a CPU. It polls for
-    them (a thread woken by the GPU took ~0.2 ms more on the cloud hosts measured);
-    inside your own jit nothing waits.
+    program, not the kernel's (0.6 s on an H100's host). Targets and `q0` that lie on
+    the GPU are checked in it (rigid poses, a finite q0), and the call returns once their
+    verdict is in, with the answer ready: a `JaxkinError` comes from the same call, as
+    on a CPU. It polls for them (a thread woken by the GPU took ~0.2 ms more on the
+    cloud hosts measured); inside your own jit nothing waits.
 
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
     `pos_error` (m), `rot_error` (rad) ((..., k) for a tree's k end effectors),
