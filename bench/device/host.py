@@ -57,7 +57,8 @@ def _clocked(name, f):
 
 def clock_parts():
     """Clock the parts of a top-level jk.ik: the checks, and the three programs of a
-    padded solve (the padding, the solve, the slicing), each to its return."""
+    padded solve (the padding, the solve, the slicing; `--programs three`), each to its
+    return."""
     spatial.check_rigid = _clocked("check_rigid (target)", spatial.check_rigid)
     _validate.check_finite = _clocked("check_finite (q0)", _validate.check_finite)
     api._flatten = _clocked("_flatten (padding)", api._flatten)
@@ -111,7 +112,16 @@ def main() -> None:
         "--settle-us", type=float, default=None,
         help="jaxkin._device.SETTLE_S (us): how long a top-level call polls for its answer",
     )  # fmt: skip
+    parser.add_argument(
+        "--programs", choices=["one", "three"], default=None,
+        help="jaxkin._ik.api.ONE_PROGRAM: a padded solve as one program a batch size, or "
+        "as three (padding, solve, slicing); default: the library's (one on a GPU)",
+    )  # fmt: skip
     args = parser.parse_args()
+    if args.programs is not None:
+        from jaxkin._ik import api
+
+        api.ONE_PROGRAM = args.programs == "one"
     if args.settle_us is not None:
         from jaxkin import _device
 

@@ -221,13 +221,14 @@ def ik(
     (`jax.config.update("jax_compilation_cache_dir", path)`, which keeps whole compiled
     programs for later runs) where that is set, else for the process. The environment
     variable ``JAXKIN_IK_KERNEL=xla`` turns the kernel off
-    (the XLA solver; bench/README.md, "On a GPU"). Targets and `q0` that lie on the GPU are
-    checked there (rigid poses, a finite q0), and their verdict is read once the solve is
-    launched, so the call does not wait on them: a `JaxkinError` then comes from the same
-    call, as on a CPU. A top-level call then polls for its answer for up to 1 ms before it
-    returns, so that a short solve comes back ready (a thread woken by the GPU took ~0.2
-    ms more on the cloud hosts measured); a longer one returns still running, as JAX's
-    dispatch does, and inside your own jit nothing waits.
+    (the XLA solver; bench/README.md, "On a GPU"). A top-level call is one program of
+    its batch size (the padding, the solve, the slicing), whose solve of the padded batch
+    is lowered once for every size (`jax.export`): a new size costs XLA's compile of that
+    program, not the kernel's (0.6 s on an H100's host). Targets and `q0` that lie on
+    the GPU are checked in it (rigid poses, a finite q0), and the call returns once their
+    verdict is in, with the answer ready: a `JaxkinError` comes from the same call, as
+    on a CPU. It polls for them (a thread woken by the GPU took ~0.2 ms more on the
+    cloud hosts measured); inside your own jit nothing waits.
 
     **Returns:** an `IKResult` with batch shape (...): `q (..., n)`, `success`,
     `pos_error` (m), `rot_error` (rad) ((..., k) for a tree's k end effectors),
@@ -322,6 +323,15 @@ def ik(
             pending.dispatch()  # the checks' program, ahead of the solve
             return run(opts, chain, target, q0, weights, *args, None, chunk_size=chunk_size,
                        batch=batch, tail=tail)  # fmt: skip
+        layout = (chain.dof, chain.ee_shape) if _packs(opts) else None
+        if _packs(opts) and _one_program():  # on a GPU: one program a batch size
+            res, stats = _jitted(_whole, options, pending.out_shardings())(
+                opts, chain, target, q0, weights, *args, scalar(size, np.int32),
+                dtype=np.dtype(dt), batch=batch, tail=tail, rows=rows, check=pending.spec,
+                layout=layout,
+            )  # fmt: skip
+            pending.found(stats)
+            return res
         # a bucket's program: the batch flattened and padded to `rows` (and the checks'
         # numbers), solved, then sliced
         launch = plan.launch_options(settings)
@@ -332,7 +342,6 @@ def ik(
         pending.found(stats)
         flat = run(opts, chain, flat_t, flat_q, flat_w, *args, scalar(size, np.int32),
                    chunk_size=None, batch=(rows,), tail=tail)  # fmt: skip
-        layout = (chain.dof, chain.ee_shape) if _packs(opts) else None
         return _unpad(flat, size=size, batch=batch, layout=layout, options=launch)
 
     if use_fused and top and chosen.kernel is None:  # the kernel by default
@@ -382,6 +391,43 @@ def _run(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, ste
         iterations=its.reshape(batch),
         status=code.reshape(batch),
     )
+
+
+#: whether a padded solve on the fused kernel is one program a batch size (`_whole`);
+#: None: on a GPU (where its launches pace a short solve), not elsewhere (a CPU's
+#: interpreted kernel compiles slowly: the tests ask for it where they check it)
+ONE_PROGRAM: bool | None = None
+
+
+def _one_program() -> bool:
+    return ONE_PROGRAM if ONE_PROGRAM is not None else jax.default_backend() == "gpu"
+
+
+def _whole(opts, chain, target, q0, weights, key, tol_pos, tol_rot, max_iters, step, active,
+           count, *, dtype, batch, tail, rows, check, layout):  # fmt: skip
+    """One program of a batch size: `_flat_and_stats`, the padded solve of `rows` rows
+    (`_padded_solve`: exported once for every size, so its kernel is lowered once), and
+    `_first_rows`; (IKResult, the checks' numbers)."""
+    flat, stats = _flat_and_stats(
+        chain, target, q0, weights, dtype=dtype, batch=batch, tail=tail, rows=rows, check=check
+    )
+    solve_args = (chain, *flat, key, tol_pos, tol_rot, max_iters, step, active, count)
+    leaves, tree = jax.tree_util.tree_flatten(solve_args)
+    avals = tuple((x.shape, x.dtype) for x in leaves)
+    packed = _padded_solve(opts, rows, tail, tree, avals).call(*solve_args)
+    return _first_rows(packed, size=math.prod(batch), batch=batch, layout=layout), stats
+
+
+@functools.cache
+def _padded_solve(opts, rows, tail, tree, avals):
+    """`_run` of a padded batch of `rows` rows (the arguments' pytree `tree` and their
+    (shape, dtype) `avals`), as a `jax.export.Exported`: lowered once, then called inside
+    the program of every batch size that pads to `rows` (a Pallas kernel is otherwise
+    lowered again inside every program that calls it, ~0.7 s on a GPU's host)."""
+    run = functools.partial(_run, opts, chunk_size=None, batch=(rows,), tail=tail)
+    args = jax.tree_util.tree_unflatten(tree, [jax.ShapeDtypeStruct(*a) for a in avals])
+    triton = jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")
+    return jax.export.export(jax.jit(run), disabled_checks=[triton])(*args)
 
 
 def _flat_rows(chain, target, q0, weights, *, dtype, batch, tail, rows):
@@ -481,6 +527,7 @@ _STATIC = {
     _run: ("opts", "chunk_size", "batch", "tail"),
     _flat_and_stats: ("dtype", "batch", "tail", "rows", "check"),
     _first_rows: ("size", "batch", "layout"),
+    _whole: ("opts", "dtype", "batch", "tail", "rows", "check", "layout"),
 }
 
 
