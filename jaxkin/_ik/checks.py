@@ -3,13 +3,14 @@ made so that a call on an accelerator does not wait on them.
 
 Host data (NumPy, a JAX array on the CPU) is checked on the host at once. Arrays on an
 accelerator are checked where they lie: their few numbers (`stats`) come from the
-program that pads the batch (`jaxkin._ik.api._flatten`), which writes them to the
-device's pinned host memory, or from one of their own ahead of an unpadded solve, and
-are read only after the solve has been dispatched, so the read waits for that small
-program alone while the solve runs. (Each check copied its numbers back before the
-solve: two waits of ~0.3 ms each in a 1.8 ms `jk.ik` of 2000 Panda poses on an H100.) A
-failed check raises the same `JaxkinError` either way; the solve dispatched before it is
-dropped.
+program that pads the batch (`jaxkin._ik.api._flatten`; on a GPU the call's one
+program, `jaxkin._ik.api._whole`), which writes them to the device's pinned host
+memory, or from one of their own ahead of an unpadded solve, and are read only after
+the solve has been dispatched: the read waits for the padding or the checks' own
+program alone while the solve runs (with one program, for that program, whose answer
+the call then has). (Each check copied its numbers back before the solve: two waits of
+~0.3 ms each in a 1.8 ms `jk.ik` of 2000 Panda poses on an H100.) A failed check raises
+the same `JaxkinError` either way; the solve dispatched before it is dropped.
 """
 
 from __future__ import annotations
@@ -55,9 +56,9 @@ class Pending:
         return _shardings(device)
 
     def found(self, stats):
-        """Keep `stats` (from the padding's program, or None there), its copy to the host
-        started now unless the program wrote them there (`out_shardings`), so that
-        `finish` finds it done or nearly (it waited 0.59 to 0.69 ms where the copy
+        """Keep `stats` (from the padding's program or `_whole`, or None there), its copy
+        to the host started now unless the program wrote them there (`out_shardings`), so
+        that `finish` finds it done or nearly (it waited 0.59 to 0.69 ms where the copy
         started there, 0.12 to 0.20 ms so, in a `jk.ik` of 2000 Panda poses on an H100;
         bench/README.md, run 7)."""
         self.stats = stats
